@@ -1,0 +1,16 @@
+# core: Mesh, mesh IO, validation, repair, config, profiles, logging, the stage value types.
+# CGAL and OpenVDB are confined to the repair/validation translation units listed last.
+add_library(moldcell_core
+  src/error.cpp
+  src/config.cpp
+  src/log.cpp
+  src/profiles.cpp
+  src/mesh.cpp
+  src/mesh_io.cpp
+)
+add_library(moldcell::core ALIAS moldcell_core)
+target_include_directories(moldcell_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include PRIVATE src)
+target_link_libraries(moldcell_core
+  PUBLIC tl::expected nlohmann_json::nlohmann_json spdlog::spdlog fmt::fmt
+  PRIVATE ZLIB::ZLIB
+)

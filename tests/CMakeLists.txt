@@ -1,0 +1,16 @@
+# One Catch2 binary per module; the include-rule check; the bad-file corpus through the CLI.
+add_test(NAME include_rules
+  COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_includes.cmake)
+
+add_library(moldcell_test_main STATIC test_main.cpp)
+target_link_libraries(moldcell_test_main PUBLIC Catch2::Catch2)
+target_compile_definitions(moldcell_test_main PUBLIC
+  MOLDCELL_MODELS_DIR="${MOLDCELL_MODELS_DIR}"
+  MOLDCELL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  MOLDCELL_BINARY="$<TARGET_FILE:moldcell>")
+
+foreach(module core planner fabrication devices sim e2e)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    add_subdirectory(${module})
+  endif()
+endforeach()
