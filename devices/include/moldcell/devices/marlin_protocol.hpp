@@ -114,6 +114,11 @@ struct ProtocolParams {
 };
 void describe(ProtocolParams& p, core::FieldVisitor& v);
 
+/// Tag of the numbered M105 the protocol sends on its own to recover from a lost ok.
+inline constexpr std::int64_t kProbeTag = -2;
+/// Tag of any other host command (handshake, polls, pause scripts) whose ack nobody waits for.
+inline constexpr std::int64_t kHostTag = -1;
+
 /// One line for the wire.
 struct Outgoing {
   std::string bytes;           ///< exact bytes, newline included
@@ -166,6 +171,8 @@ class HostProtocol {
   void set_printing(bool printing) { printing_ = printing; }
   /// Whether the firmware answered with ADVANCED_OK and send-ahead is on.
   bool send_ahead_active() const { return advanced_ok_ && params_.send_ahead; }
+  /// Whether ok lines carried ADVANCED_OK fields (and the counters looked consistent).
+  bool advanced_ok_seen() const { return advanced_ok_; }
   /// Nothing queued and nothing waiting for an ok.
   bool idle() const { return queue_.empty() && in_flight_.empty() && resend_from_ == next_line_; }
   std::size_t queued() const { return queue_.size(); }
@@ -177,10 +184,8 @@ class HostProtocol {
  private:
   struct Sent {
     std::uint64_t line;
-    std::int64_t tag;
     std::size_t bytes;
-    bool long_running;
-    double extra_timeout_s;
+    bool retransmission;
   };
   struct Queued {
     std::string command;
@@ -191,13 +196,16 @@ class HostProtocol {
     std::int64_t tag;
     bool long_running;
     double extra_timeout_s;
+    bool is_m105;
   };
 
+  std::size_t line_limit() const;
   void handle(const Response& r, double now_s);
   void handle_ok(const Response& r, double now_s);
   void handle_resend(std::uint64_t r, double now_s);
-  void ack_through(std::uint64_t line, double now_s);
-  void ack_oldest(double now_s);
+  void ack_through(std::uint64_t line);
+  void ack_oldest();
+  void push_in_flight(std::uint64_t line, std::size_t bytes, bool retransmission, double now_s);
   void fail(core::ErrorCode code, std::string message);
   bool window_allows(std::size_t bytes) const;
   double ok_timeout_s() const;
@@ -225,7 +233,8 @@ class HostProtocol {
   bool have_last_resend_ = false;
   int same_resend_count_ = 0;
   std::uint64_t echoes_left_ = 0;      ///< duplicate Resend echoes still expected from the cascade
-  ErrorClass last_error_ = ErrorClass::None;
+  bool error_since_resend_ = false;   ///< an Error: line arrived since the last accepted Resend
+  bool last_error_line_number_ = false; ///< that error was a line-number error (a cascade echo)
 
   bool printing_ = false;
   bool busy_seen_ = false;

@@ -21,7 +21,7 @@ namespace moldcell::devices {
 
 struct SessionParams {
   /// The link (port spec, DTR/RTS, reset delay). `transport.baud` 0 means `profile.baud`.
-  TransportParams transport{.baud = 0};
+  TransportParams transport{.port = {}, .baud = 0};
   /// The printer: baud, RX buffer and BUFSIZE (for the send window), bed size (parking).
   core::PrinterProfile profile;
   /// Protocol timing and window. rx_buffer_bytes / command_buffer_lines 0 mean the profile's.
