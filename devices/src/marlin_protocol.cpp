@@ -161,7 +161,10 @@ Response parse_response(std::string_view line) {
       std::string_view tok = rest.substr(i, j - i);
       i = j;
       if (tok.empty()) continue;
-      if (tok.size() > 1 && tok.find(':') == std::string_view::npos) {
+      if (std::isdigit(static_cast<unsigned char>(tok[0]))) {
+        if (auto v = parse_uint(tok); v && !r.ok_line && r.text.find(':') == std::string::npos)
+          r.ok_line = *v;  // old Marlin / Sprinter: "ok 12"
+      } else if (tok.size() > 1 && tok.find(':') == std::string_view::npos) {
         if (tok[0] == 'N') {
           if (auto v = parse_uint(tok.substr(1))) r.ok_line = *v;
         } else if (tok[0] == 'P') {
@@ -169,8 +172,6 @@ Response parse_response(std::string_view line) {
         } else if (tok[0] == 'B') {
           if (auto v = parse_uint(tok.substr(1))) r.buffer_free = static_cast<int>(std::min<std::uint64_t>(*v, 1 << 20));
         }
-      } else if (std::isdigit(static_cast<unsigned char>(tok[0])) && !r.ok_line && r.text.find(':') == std::string::npos) {
-        if (auto v = parse_uint(tok)) r.ok_line = *v;  // old Marlin / Sprinter: "ok 12"
       }
     }
     r.temperatures = parse_temperatures(line);
@@ -291,7 +292,8 @@ bool HostProtocol::window_allows(std::size_t bytes) const {
   if (in_flight_.empty()) return true;
   // The byte bound always holds: what the firmware has not read yet must fit its RX buffer.
   if (bytes_in_flight_ + bytes > static_cast<std::size_t>(params_.rx_buffer_bytes - 1)) return false;
-  return in_flight_.size() < line_limit() + static_cast<std::size_t>(extra_credit_);
+  // A granted credit (timeout, wait, simulated ok) allows one line beyond the window, never more.
+  return in_flight_.size() < line_limit() + (extra_credit_ > 0 ? 1 : 0);
 }
 
 std::size_t HostProtocol::line_limit() const {
@@ -302,7 +304,6 @@ std::size_t HostProtocol::line_limit() const {
 
 void HostProtocol::push_in_flight(std::uint64_t line, std::size_t bytes, bool retransmission, double now_s) {
   if (in_flight_.empty()) last_ok_s_ = now_s;  // the ok watchdog starts with the first line out
-  if (in_flight_.size() >= line_limit() && extra_credit_ > 0) --extra_credit_;  // spends a granted credit
   in_flight_.push_back({line, bytes, retransmission});
   bytes_in_flight_ += bytes;
   ++stats_.lines_sent;

@@ -225,7 +225,7 @@ class HostProtocol {
   bool advanced_ok_ = false;
   bool advanced_ok_broken_ = false;
   int buffer_free_ = -1;               ///< B of the last ADVANCED_OK (-1: none yet)
-  int extra_credit_ = 0;               ///< granted by timeouts / wait / simulated oks, capped at 1
+  int extra_credit_ = 0;               ///< 1: one line beyond the window (timeout, wait); reset by an ok
 
   bool awaiting_resend_ok_ = false;
   double resend_ok_deadline_ = 0;
