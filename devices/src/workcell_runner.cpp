@@ -1,0 +1,517 @@
+// Running a workcell: one thread per printer, the journal, crash recovery (policy in workcell.hpp).
+
+#include <moldcell/devices/workcell.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <map>
+#include <thread>
+
+#include <fmt/format.h>
+
+#include <moldcell/core/log.hpp>
+#include <moldcell/devices/marlin_protocol.hpp>
+#include <moldcell/devices/printer_session.hpp>
+#include <moldcell/devices/transport.hpp>
+
+namespace moldcell::devices {
+namespace {
+
+using core::ErrorCode;
+using core::fail;
+
+double steady_now() {
+  using namespace std::chrono;
+  return duration<double>(steady_clock::now().time_since_epoch()).count();
+}
+
+// Heaters, fan and motors off: what a cancelled interrupted job leaves behind.
+constexpr const char* kSafeStop[] = {"M104 S0", "M140 S0", "M107", "M84"};
+
+}  // namespace
+
+core::Result<ProbeResult> probe_last_line(const std::string& port, int baud, bool dtr, std::int64_t probe_line,
+                                          double timeout_s) {
+  TransportParams tp;
+  tp.port = port;
+  tp.baud = baud;
+  tp.dtr = dtr;
+  tp.rts = dtr;
+  auto link = open_transport(tp);
+  if (!link) return tl::unexpected(link.error());
+  ProbeResult result;
+  // The newline ends whatever half line the dead controller left in the firmware's buffer.
+  const std::string probe = "\n" + frame_line(static_cast<std::uint64_t>(probe_line), "M105");
+  if (auto w = (*link)->write(probe.data(), probe.size(), timeout_s); !w) return tl::unexpected(w.error());
+  const double deadline = steady_now() + timeout_s;
+  std::string pending;
+  char buf[512];
+  while (steady_now() < deadline) {
+    auto n = (*link)->read(buf, sizeof buf, std::max(0.01, deadline - steady_now()));
+    if (!n) return tl::unexpected(n.error());
+    pending.append(buf, *n);
+    std::size_t nl;
+    while ((nl = pending.find('\n')) != std::string::npos) {
+      const std::string raw = pending.substr(0, nl);
+      pending.erase(0, nl + 1);
+      for (const auto& piece : split_glued(clean_line(raw))) {
+        if (piece.empty()) continue;
+        if (result.transcript.size() < 2000) result.transcript += piece + " | ";
+        const Response r = parse_response(piece);
+        if (r.kind == ResponseKind::Start) {
+          result.reset = true;
+          (*link)->close();
+          return result;
+        }
+        if (r.kind == ResponseKind::Resend) {
+          result.last_line = static_cast<std::int64_t>(r.resend_line) - 1;
+          (*link)->close();
+          return result;
+        }
+      }
+    }
+  }
+  (*link)->close();
+  return result;
+}
+
+struct WorkcellRunner::Impl {
+  const Workcell& cell;
+  WorkcellRunParams params;
+  std::unique_ptr<Journal> journal;
+  std::unique_ptr<JobQueue> queue;
+  std::map<std::string, std::size_t> job_index;
+  std::map<std::string, std::vector<JournalJob>> interrupted;  // by printer name
+
+  mutable std::mutex mutex;  // guards snaps, live
+  std::vector<PrinterSnapshot> snaps;
+  std::vector<PrinterSession*> live;
+  std::atomic<bool> cancelling{false};
+  std::shared_ptr<spdlog::logger> log = core::logger("devices");
+
+  Impl(const Workcell& c, WorkcellRunParams p) : cell(c), params(std::move(p)) {}
+
+  void set_snap(std::size_t p, const std::function<void(PrinterSnapshot&)>& f) {
+    std::lock_guard lock(mutex);
+    f(snaps[p]);
+  }
+
+  void event(const std::string& kind, const std::string& job, const std::string& printer, const std::string& detail) {
+    log->info("{} {} on {}: {}", kind, job, printer, detail);
+    if (auto r = journal->log_event({0, job, printer, kind, detail}); !r) log->warn("{}", r.error().message);
+  }
+
+  // Records the end of a job; a journal that cannot be written is reported but cannot stop the
+  // other printers.
+  void finish(const std::string& job, JournalJobState state, std::size_t next, const std::string& msg,
+              const std::string& printer) {
+    if (auto r = journal->finish_job(job, state, next, msg); !r) log->error("{}", r.error().message);
+    event(std::string(to_string(state)), job, printer, msg.empty() ? fmt::format("{} commands", next) : msg);
+  }
+
+  core::Result<std::unique_ptr<PrinterSession>> connect(std::size_t p) {
+    const auto& printer = cell.printers[p];
+    set_snap(p, [](PrinterSnapshot& s) { s.state = "connecting"; });
+    SessionParams sp;
+    sp.transport.port = printer.port;
+    sp.transport.dtr = params.dtr;
+    sp.transport.rts = params.dtr;
+    sp.profile = printer.profile;
+    sp.handshake_timeout_s = params.handshake_timeout_s;
+    auto s = PrinterSession::open(sp);
+    if (!s) {
+      set_snap(p, [&](PrinterSnapshot& snap) {
+        snap.state = "offline";
+        snap.message = s.error().message;
+      });
+      return s;
+    }
+    set_snap(p, [](PrinterSnapshot& snap) { snap.state = "idle"; });
+    return s;
+  }
+
+  class Tracker final : public JobObserver {
+   public:
+    Tracker(Impl& impl, std::size_t printer, std::string job, std::size_t sent_limit, PrinterSession& session)
+        : impl_(impl), printer_(printer), job_(std::move(job)), sent_limit_(sent_limit), session_(session) {}
+    void on_acknowledged(std::size_t index, std::uint64_t line_number) override {
+      impl_.journal->acknowledged(job_, index, line_number);
+      // The first (index, line number) pair of a stream is what maps the printer's line counter
+      // to command indices after a crash: make it durable at once.
+      if (first_) {
+        first_ = false;
+        if (auto r = impl_.journal->flush(); !r) fail_journal(r.error());
+      }
+      const std::size_t half = static_cast<std::size_t>(impl_.params.reserve_ahead) / 2;
+      if (index + 1 + half > sent_limit_ && !journal_error_) {
+        sent_limit_ = index + 1 + static_cast<std::size_t>(impl_.params.reserve_ahead);
+        if (auto r = impl_.journal->reserve(job_, sent_limit_); !r) fail_journal(r.error());
+      }
+    }
+    void on_progress(const JobProgress& p) override {
+      impl_.set_snap(printer_, [&](PrinterSnapshot& s) {
+        s.next_index = p.next_index;
+        s.elapsed_s = p.elapsed_s;
+        s.remaining_s = p.remaining_s;
+      });
+    }
+    void on_status(const PrinterStatus& st) override {
+      impl_.set_snap(printer_, [&](PrinterSnapshot& s) {
+        s.hotend_c = st.hotend_c;
+        s.bed_c = st.bed_c;
+      });
+    }
+    const std::optional<core::Error>& journal_error() const { return journal_error_; }
+
+   private:
+    // Without a durable reservation the host may not send further: stop the job cleanly.
+    void fail_journal(const core::Error& e) {
+      if (!journal_error_) {
+        journal_error_ = e;
+        session_.cancel();
+      }
+    }
+    Impl& impl_;
+    std::size_t printer_;
+    std::string job_;
+    std::size_t sent_limit_;
+    PrinterSession& session_;
+    bool first_ = true;
+    std::optional<core::Error> journal_error_;
+  };
+
+  // Streams cell.jobs[j] from `first` on an open session. Returns false when the session is no
+  // longer usable.
+  bool print(std::size_t p, std::size_t j, std::size_t first, PrinterSession& session) {
+    const auto& job = cell.jobs[j];
+    const auto& printer = cell.printers[p];
+    const std::size_t reserve_to = first + static_cast<std::size_t>(params.reserve_ahead);
+    if (auto r = journal->start_job(job.name, printer.name, first, reserve_to); !r) {
+      log->error("{}", r.error().message);
+      return true;
+    }
+    event(first == 0 ? "started" : "resumed", job.name, printer.name,
+          fmt::format("from command {} of {}", first, job.program.commands.size()));
+    set_snap(p, [&](PrinterSnapshot& s) {
+      s.state = "printing";
+      s.job = job.name;
+      s.next_index = first;
+      s.total = job.program.commands.size();
+      s.message.clear();
+    });
+    Tracker tracker(*this, p, job.name, reserve_to, session);
+    JobParams jp;
+    jp.program = job.program;
+    jp.first_line = first;
+    jp.send_m73 = false;  // extra numbered lines would blur the line-number -> command-index map
+    jp.name = job.name;
+    {
+      std::lock_guard lock(mutex);
+      live[p] = &session;
+    }
+    if (cancelling.load()) session.cancel();
+    const JobResult result = session.stream(jp, tracker);
+    {
+      std::lock_guard lock(mutex);
+      live[p] = nullptr;
+    }
+    std::string msg;
+    JournalJobState state = JournalJobState::Failed;
+    if (tracker.journal_error()) {
+      msg = "the journal could not be written, so the job was stopped: " + tracker.journal_error()->message;
+    } else if (result.state == JobState::Completed) {
+      state = JournalJobState::Done;
+    } else if (result.state == JobState::Cancelled) {
+      state = JournalJobState::Cancelled;
+      msg = result.error ? result.error->message : "cancelled";
+    } else {
+      msg = result.error ? result.error->message : "failed";
+    }
+    finish(job.name, state, result.next_index, msg, printer.name);
+    set_snap(p, [&](PrinterSnapshot& s) {
+      s.state = "idle";
+      s.next_index = result.next_index;
+      if (state != JournalJobState::Done) s.message = job.name + ": " + msg;
+    });
+    return session.state() != SessionState::Error;
+  }
+
+  // Heaters and motors off on a printer whose job cannot be resumed.
+  void cancel_interrupted(std::size_t p, const JournalJob& row, std::size_t next, const std::string& why,
+                          std::unique_ptr<PrinterSession>& session) {
+    const auto& printer = cell.printers[p];
+    set_snap(p, [&](PrinterSnapshot& s) {
+      s.state = "cancelling";
+      s.job = row.name;
+    });
+    if (!session) {
+      auto s = connect(p);
+      if (!s) {
+        finish(row.name, JournalJobState::Failed, next,
+               fmt::format("{}; the printer could not be reached to turn its heaters off: {}", why, s.error().message),
+               printer.name);
+        return;
+      }
+      session = std::move(*s);
+    }
+    for (const char* command : kSafeStop) {
+      if (auto r = session->execute(command, 10); !r) {
+        finish(row.name, JournalJobState::Failed, next,
+               fmt::format("{}; `{}` failed while cancelling: {}", why, command, r.error().message), printer.name);
+        return;
+      }
+    }
+    finish(row.name, JournalJobState::Cancelled, next, why, printer.name);
+    set_snap(p, [](PrinterSnapshot& s) { s.state = "idle"; });
+  }
+
+  // Returns true when the printer printed (or finished) a job during recovery.
+  bool recover(std::size_t p, const JournalJob& row, std::unique_ptr<PrinterSession>& session) {
+    const auto& printer = cell.printers[p];
+    const std::string bracket = fmt::format("the journal had commands [0, {}) acknowledged and none sent at or "
+                                            "above {} of {}",
+                                            row.next_index, row.sent_limit, row.command_count);
+    auto it = job_index.find(row.name);
+    if (it == job_index.end()) {
+      cancel_interrupted(p, row, row.next_index,
+                         fmt::format("interrupted; the job is no longer in {}, so it cannot be resumed ({})",
+                                     cell.file.string(), bracket),
+                         session);
+      return false;
+    }
+    if (params.on_interrupted == "cancel") {
+      cancel_interrupted(p, row, row.next_index, "interrupted; cancelled by on_interrupted=cancel (" + bracket + ")",
+                         session);
+      return false;
+    }
+    set_snap(p, [&](PrinterSnapshot& s) {
+      s.state = "recovering";
+      s.job = row.name;
+      s.next_index = row.next_index;
+      s.total = row.command_count;
+    });
+    const std::int64_t probe_line = std::max<std::int64_t>(row.last_line_number, 0) + 100000 +
+                                    static_cast<std::int64_t>(row.sent_limit - row.next_index);
+    auto probe = probe_last_line(printer.port, printer.profile.baud, params.dtr, probe_line, params.probe_timeout_s);
+    std::string why;
+    std::optional<std::size_t> k;
+    if (!probe) {
+      why = "the printer could not be probed: " + probe.error().message;
+    } else if (probe->reset) {
+      why = "the printer rebooted when its port was opened (its queue and position are lost)";
+    } else if (!probe->last_line) {
+      why = fmt::format("the printer did not report its last line number within {} s", params.probe_timeout_s);
+    } else if (row.last_line_number < 0) {
+      why = fmt::format("the printer holds line {}, but no acknowledgement was journalled yet to map it to a command",
+                        *probe->last_line);
+    } else {
+      const std::int64_t candidate =
+          static_cast<std::int64_t>(row.next_index) + (*probe->last_line - row.last_line_number);
+      if (candidate < static_cast<std::int64_t>(row.next_index) || candidate > static_cast<std::int64_t>(row.sent_limit) ||
+          candidate > static_cast<std::int64_t>(row.command_count))
+        why = fmt::format("the printer holds line {}, which maps to command {} outside what could have been sent",
+                          *probe->last_line, candidate);
+      else
+        k = static_cast<std::size_t>(candidate);
+    }
+    if (!k) {
+      cancel_interrupted(p, row, row.next_index, "interrupted and not resumable: " + why + " (" + bracket + ")",
+                         session);
+      return false;
+    }
+    const std::string found = fmt::format("the printer holds commands [0, {}) (its last line is {}); {}", *k,
+                                          *probe->last_line, bracket);
+    if (auto r = journal->set_position(row.name, *k, *probe->last_line); !r) {
+      log->error("{}", r.error().message);
+      return false;
+    }
+    event("recovered", row.name, printer.name, found);
+    if (*k == row.command_count) {
+      finish(row.name, JournalJobState::Done, *k, "every command reached the printer before the controller stopped",
+             printer.name);
+      return true;
+    }
+    if (!session) {
+      auto s = connect(p);
+      if (!s) {
+        finish(row.name, JournalJobState::Failed, *k, "recovered, but the printer could not be reconnected: " +
+                                                          s.error().message,
+               printer.name);
+        return false;
+      }
+      session = std::move(*s);
+    }
+    print(p, it->second, *k, *session);
+    return true;
+  }
+
+  void serve(std::size_t p) {
+    const auto& printer = cell.printers[p];
+    std::unique_ptr<PrinterSession> session;
+    bool printed = false;
+    for (const auto& row : interrupted[printer.name]) printed = recover(p, row, session) || printed;
+    if (session && session->state() == SessionState::Error) session.reset();
+    while (!cancelling.load() && (printer.continuous || !printed)) {
+      auto j = queue->take(p);
+      if (!j) break;
+      if (!session) {
+        auto s = connect(p);
+        if (!s) {
+          queue->give_back(*j);
+          log->warn("{} is offline: {}", printer.name, s.error().message);
+          return;
+        }
+        session = std::move(*s);
+      }
+      printed = true;
+      if (!print(p, *j, 0, *session)) {
+        set_snap(p, [&](PrinterSnapshot& s) { s.state = "offline"; });
+        return;
+      }
+    }
+    if (session) session->close();
+    set_snap(p, [](PrinterSnapshot& s) {
+      if (s.state != "offline") s.state = "done";
+    });
+  }
+};
+
+WorkcellRunner::WorkcellRunner(const Workcell& cell, WorkcellRunParams params)
+    : impl_(std::make_unique<Impl>(cell, std::move(params))) {
+  impl_->snaps.resize(cell.printers.size());
+  impl_->live.resize(cell.printers.size(), nullptr);
+  for (std::size_t p = 0; p < cell.printers.size(); ++p) {
+    impl_->snaps[p].printer = cell.printers[p].name;
+    impl_->snaps[p].state = "idle";
+  }
+}
+
+WorkcellRunner::~WorkcellRunner() = default;
+
+std::vector<PrinterSnapshot> WorkcellRunner::snapshot() const {
+  std::lock_guard lock(impl_->mutex);
+  return impl_->snaps;
+}
+
+namespace {
+
+WorkcellReport make_report(const std::vector<JournalJob>& rows) {
+  WorkcellReport report;
+  for (const auto& r : rows) {
+    report.jobs.push_back(r);
+    switch (r.state) {
+      case JournalJobState::Done: ++report.done; break;
+      case JournalJobState::Failed: ++report.failed; break;
+      case JournalJobState::Cancelled: ++report.cancelled; break;
+      case JournalJobState::Queued:
+      case JournalJobState::Printing: ++report.queued; break;
+    }
+  }
+  return report;
+}
+
+}  // namespace
+
+core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
+  auto& impl = *impl_;
+  const double t0 = steady_now();
+  const auto& cell = impl.cell;
+  for (const auto& printer : cell.printers)
+    if (printer.port.empty())
+      return fail(ErrorCode::InvalidArgument,
+                  fmt::format("printer {} has no port (a \"sim\" printer whose simulator was not started)",
+                              printer.name));
+  auto journal = Journal::open(cell.journal_path, impl.params.journal);
+  if (!journal) return tl::unexpected(journal.error());
+  impl.journal = std::move(*journal);
+  for (std::size_t j = 0; j < cell.jobs.size(); ++j) {
+    const auto& job = cell.jobs[j];
+    impl.job_index[job.name] = j;
+    JournalJob row;
+    row.name = job.name;
+    row.gcode = job.gcode.string();
+    row.digest = job.digest;
+    row.command_count = job.program.commands.size();
+    row.position = static_cast<int>(j);
+    if (auto r = impl.journal->add_job(row); !r) return tl::unexpected(r.error());
+  }
+  auto rows = impl.journal->jobs();
+  if (!rows) return tl::unexpected(rows.error());
+
+  std::map<std::string, std::size_t> printer_index;
+  for (std::size_t p = 0; p < cell.printers.size(); ++p) printer_index[cell.printers[p].name] = p;
+  const FitPlan fits = plan_fits(cell);
+  std::map<std::size_t, std::string> unfit(fits.unfit.begin(), fits.unfit.end());
+  std::vector<std::size_t> queued;
+  for (const auto& row : *rows) {
+    if (row.state == JournalJobState::Printing) {
+      if (printer_index.count(row.printer)) {
+        impl.interrupted[row.printer].push_back(row);
+      } else {
+        impl.finish(row.name, JournalJobState::Failed, row.next_index,
+                    fmt::format("interrupted on printer {}, which is no longer in {}; its state is unknown",
+                                row.printer, cell.file.string()),
+                    row.printer);
+      }
+      continue;
+    }
+    if (row.state != JournalJobState::Queued) continue;
+    auto it = impl.job_index.find(row.name);
+    if (it == impl.job_index.end()) continue;  // journalled by an earlier version of the file
+    if (auto u = unfit.find(it->second); u != unfit.end()) {
+      impl.finish(row.name, JournalJobState::Failed, 0, u->second, "");
+      continue;
+    }
+    queued.push_back(it->second);
+  }
+  std::sort(queued.begin(), queued.end());
+  impl.queue = std::make_unique<JobQueue>(cell, std::move(queued));
+
+  std::vector<std::thread> threads;
+  std::atomic<std::size_t> running{cell.printers.size()};
+  for (std::size_t p = 0; p < cell.printers.size(); ++p)
+    threads.emplace_back([&impl, &running, p] {
+      impl.serve(p);
+      running.fetch_sub(1);
+    });
+  std::vector<bool> cancelled(cell.printers.size(), false);
+  while (running.load() > 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    if (!cancel.cancelled()) continue;
+    impl.cancelling.store(true);
+    std::lock_guard lock(impl.mutex);
+    for (std::size_t p = 0; p < impl.live.size(); ++p)
+      if (impl.live[p] && !cancelled[p]) {
+        impl.live[p]->cancel();
+        cancelled[p] = true;
+      }
+  }
+  for (auto& t : threads) t.join();
+  if (auto r = impl.journal->flush(); !r) return tl::unexpected(r.error());
+  auto final_rows = impl.journal->jobs();
+  if (!final_rows) return tl::unexpected(final_rows.error());
+  WorkcellReport report = make_report(*final_rows);
+  report.elapsed_s = steady_now() - t0;
+  report.journal = impl.journal->stats();
+  return report;
+}
+
+core::Result<WorkcellReport> read_workcell_status(const std::filesystem::path& journal_path, std::size_t events) {
+  if (!std::filesystem::exists(journal_path))
+    return fail(ErrorCode::FileNotFound,
+                journal_path.string() + ": no journal yet (the workcell has not run; start it with `workcell run`)");
+  JournalParams jp;
+  jp.exclusive = false;
+  auto journal = Journal::open(journal_path, jp);
+  if (!journal) return tl::unexpected(journal.error());
+  auto rows = (*journal)->jobs();
+  if (!rows) return tl::unexpected(rows.error());
+  auto report = make_report(*rows);
+  auto recent = (*journal)->events(events);
+  if (!recent) return tl::unexpected(recent.error());
+  report.events = std::move(*recent);
+  return report;
+}
+
+}  // namespace moldcell::devices
