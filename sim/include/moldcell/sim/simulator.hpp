@@ -35,8 +35,13 @@ namespace moldcell::sim {
 
 /// Every fault the simulator can inject (shared/reference/host-protocol.md §5 names the cases).
 enum class FaultKind {
-  Corrupt,         ///< "corrupt": flip one bit of a received byte (F1, F35). Rate per byte.
-  RxOverflow,      ///< "rx_overflow": drop a run of received bytes, as an overflowing RX buffer does (F20).
+  /// "corrupt": flip one bit of a received byte (F1, F35). Rate per byte; at most one byte per
+  /// line and never a line end, so Marlin's XOR checksum always detects it.
+  Corrupt,
+  /// "rx_overflow": drop a run of up to 16 received bytes of a line (possibly its newline), as an
+  /// overflowing RX buffer does (F20). Rate per byte. A real overflow of the bounded RX buffer
+  /// (a host sending beyond it) drops bytes as well, fault or not.
+  RxOverflow,
   DropLine,        ///< "drop_line": a whole received line is lost on the wire (F2, F3).
   LostOk,          ///< "lost_ok": the ok of a command is never sent (F11, F12, F13).
   Resend,          ///< "resend": a spurious checksum error + Resend for a line that arrived intact.

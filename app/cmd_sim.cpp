@@ -1,0 +1,103 @@
+// moldcell sim: a simulated Marlin 2 printer on a pty, until SIGINT/SIGTERM.
+
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <mutex>
+
+#include <fmt/format.h>
+
+#include <moldcell/core/profiles.hpp>
+#include <moldcell/sim/simulator.hpp>
+
+#include "common.hpp"
+
+namespace moldcell::app {
+namespace {
+
+struct SimOptions {
+  std::string printer;
+  std::string faults;
+  double time_scale = 1;
+  int baud = 0;
+  bool no_advanced_ok = false;
+  bool no_pace = false;
+  std::string link;
+  std::string record;
+  std::uint64_t seed = 1;
+};
+
+int run_sim(const SimOptions& o) {
+  sim::SimParams params;
+  if (!o.printer.empty()) {
+    auto profile = core::load_printer_profile(o.printer);
+    if (!profile) return report(profile.error());
+    params.printer = *profile;
+  }
+  auto faults = sim::parse_faults(o.faults);
+  if (!faults) return report(faults.error());
+  params.faults = *faults;
+  params.time_scale = o.time_scale;
+  if (o.baud > 0) params.printer.baud = o.baud;
+  params.advanced_ok = !o.no_advanced_ok;
+  params.pace_baud = !o.no_pace;
+  params.link_path = o.link;
+  params.record_path = o.record;
+  params.seed = o.seed;
+  // The path goes to stdout, one line each time a pty appears (again after a disconnect fault).
+  auto out_mutex = std::make_shared<std::mutex>();
+  params.on_port = [out_mutex](const std::string& path) {
+    std::lock_guard lk(*out_mutex);
+    std::fputs((path + "\n").c_str(), stdout);
+    std::fflush(stdout);
+  };
+
+  // Block the signals before the simulator thread exists so that only sigwait sees them.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+
+  auto printer = sim::SimulatedPrinter::start(params);
+  if (!printer) return report(printer.error());
+  int sig = 0;
+  sigwait(&set, &sig);
+  (*printer)->stop();
+  const sim::SimSummary s = (*printer)->record().summary;
+  std::cerr << fmt::format(
+      "sim: {} lines received, {} commands, {} line-number / {} checksum errors, {} resends, {} faults; "
+      "print time {:.1f} s (motion {:.1f} s), filament {:.1f} mm, {} layers\n",
+      s.lines_received, s.commands_executed, s.line_number_errors, s.checksum_errors, s.resends_sent,
+      [&] {
+        std::uint64_t n = 0;
+        for (const auto& [k, v] : s.faults_injected) n += v;
+        return n;
+      }(),
+      s.print_time_s, s.motion_time_s, s.filament_mm, s.layer_count);
+  return Ok;
+}
+
+void add_sim_command(CLI::App& root, Runner& chosen) {
+  auto opts = std::make_shared<SimOptions>();
+  auto* cmd = root.add_subcommand("sim", "Run a simulated Marlin printer on a pty (prints the pty path)");
+  cmd->add_option("--printer", opts->printer, "Printer profile JSON (configs/printers/*.json)")->check(CLI::ExistingFile);
+  cmd->add_option("--faults", opts->faults,
+                  "Fault plan, e.g. corrupt=0.001,lost_ok=0.0005,stall@5000:3,disconnect@20000 "
+                  "(names: corrupt rx_overflow drop_line lost_ok resend resend_old resend_current rerequest stall "
+                  "awol disconnect reset thermal_runaway stop glue noise garbage bad_counters wait)");
+  cmd->add_option("--time-scale", opts->time_scale, "Simulated seconds per wall second")->check(CLI::Range(0.01, 1e6));
+  cmd->add_option("--baud", opts->baud, "Baud rate (default: the profile's)")->check(CLI::Range(1200, 4000000));
+  cmd->add_flag("--no-advanced-ok", opts->no_advanced_ok, "Plain 'ok' replies instead of ADVANCED_OK");
+  cmd->add_flag("--no-pace", opts->no_pace, "Do not pace bytes at the baud rate");
+  cmd->add_option("--link", opts->link, "Keep a symlink here pointing at the current pty (like /dev/serial/by-id)");
+  cmd->add_option("--record", opts->record, "Write the print record (JSON lines) here on exit");
+  cmd->add_option("--seed", opts->seed, "Seed of the fault generator");
+  cmd->callback([&chosen, opts] { chosen = [opts] { return run_sim(*opts); }; });
+}
+
+const CommandRegistration registration{"sim", &add_sim_command};
+
+}  // namespace
+}  // namespace moldcell::app

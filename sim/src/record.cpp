@@ -1,0 +1,79 @@
+// The print record as JSON lines, and the config descriptions of the simulator parameters.
+
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include <moldcell/sim/simulator.hpp>
+
+namespace moldcell::sim {
+
+void describe(Dialect& d, core::FieldVisitor& v) {
+  v.field("ok_after_resend", d.ok_after_resend);
+  v.choice("resend_format", d.resend_format, {"marlin", "teacup"});
+  v.field("resend_repeat", d.resend_repeat, {1, 5});
+  v.field("duplicate_window", d.duplicate_window);
+  v.field("emergency_parser", d.emergency_parser);
+  v.field("busy_interval_s", d.busy_interval_s, {0, 60});
+  v.field("wait_interval_s", d.wait_interval_s, {0, 60});
+  v.field("reset_on_open", d.reset_on_open);
+  v.field("boot_delay_s", d.boot_delay_s, {0, 10});
+}
+
+void describe(SimParams& p, core::FieldVisitor& v) {
+  v.field("time_scale", p.time_scale, {0.01, 1e6});
+  v.field("pace_baud", p.pace_baud);
+  v.field("advanced_ok", p.advanced_ok);
+  v.field("ambient_c", p.ambient_c, {-20, 60});
+  v.object("dialect", [&p](core::FieldVisitor& dv) { describe(p.dialect, dv); });
+}
+
+namespace {
+nlohmann::json vec(const core::Vec3& p) { return nlohmann::json::array({p.x, p.y, p.z}); }
+}  // namespace
+
+core::Result<void> write_record(const PrintRecord& record, const std::filesystem::path& path) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) return core::fail(core::ErrorCode::Io, "cannot write the print record " + path.string());
+  for (const std::string& c : record.commands) out << nlohmann::json{{"cmd", c}}.dump() << '\n';
+  for (const ExtrusionMove& m : record.moves) {
+    out << nlohmann::json{{"move", {m.start.x, m.start.y, m.start.z, m.end.x, m.end.y, m.end.z}},
+                          {"e", m.filament_mm},
+                          {"f", m.feedrate_mm_s},
+                          {"z", m.layer_z_mm}}
+               .dump()
+        << '\n';
+  }
+  const SimSummary& s = record.summary;
+  nlohmann::json sj{{"lines_received", s.lines_received},
+                    {"commands_executed", s.commands_executed},
+                    {"line_number_errors", s.line_number_errors},
+                    {"checksum_errors", s.checksum_errors},
+                    {"missing_checksum_errors", s.missing_checksum_errors},
+                    {"duplicates_dropped", s.duplicates_dropped},
+                    {"resends_sent", s.resends_sent},
+                    {"oks_sent", s.oks_sent},
+                    {"rx_bytes_dropped", s.rx_bytes_dropped},
+                    {"unknown_commands", s.unknown_commands},
+                    {"cold_extrusions_prevented", s.cold_extrusions_prevented},
+                    {"clamped_moves", s.clamped_moves},
+                    {"faults_injected", s.faults_injected},
+                    {"print_time_s", s.print_time_s},
+                    {"motion_time_s", s.motion_time_s},
+                    {"dwell_time_s", s.dwell_time_s},
+                    {"homing_time_s", s.homing_time_s},
+                    {"wait_time_s", s.wait_time_s},
+                    {"elapsed_s", s.elapsed_s},
+                    {"filament_mm", s.filament_mm},
+                    {"layer_count", s.layer_count},
+                    {"killed", s.killed},
+                    {"disconnects", s.disconnects},
+                    {"resets", s.resets}};
+  if (!s.extents.empty()) sj["extents"] = {{"min", vec(s.extents.min)}, {"max", vec(s.extents.max)}};
+  out << nlohmann::json{{"summary", sj}}.dump() << '\n';
+  out.flush();
+  if (!out) return core::fail(core::ErrorCode::Io, "writing the print record " + path.string() + " failed");
+  return {};
+}
+
+}  // namespace moldcell::sim
