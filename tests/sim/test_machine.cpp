@@ -44,7 +44,7 @@ TEST_CASE("M109 reports the temperature every second while it heats, then acks",
 
 TEST_CASE("M105 and M155 report temperatures; M190 heats the bed", "[sim][machine]") {
   SimParams p = fast_params();
-  p.time_scale = 200;
+  p.time_scale = 1000;
   SimFixture sim(p);
   sim.client->send(1, "M140 S60");
   REQUIRE(sim.client->wait_for([](const std::string& l) { return starts_with(l, "ok N1"); }, 10));
