@@ -1,0 +1,36 @@
+#pragma once
+// Topology of the silicone pieces after cutting the mold volume along every membrane.
+//
+// How it is computed: the cut complex X is the tet complex of O minus the open star of every
+// cut edge (every edge, triangle and tet that contains a cut edge is removed; no vertex is).
+// X deformation-retracts onto O minus the membranes, because the removed simplices are exactly
+// the ones the marching-tetrahedra membrane passes through. The pieces are the connected
+// components of X (union-find over the kept edges). For each piece P, with Z2 coefficients:
+//   b0(P) = 1,  b3(P) = 0 (a proper subcomplex of R³),
+//   b2(P) = b0(S³ \ P) − 1 (Alexander duality), counted by union-find over the removed
+//           simplices, the other pieces, the outside of ∂H and the inside of each shell of M,
+//   b1(P) = b0 − χ(P) + b2, χ(P) = V − E + F − T over P's simplices.
+// Everything is linear in the size of the complex. A piece can come off when it is connected,
+// touches ∂H (the shell) and b1 = 0 (no handle around the object).
+
+#include <vector>
+
+namespace moldcell::planner {
+
+struct PieceTopology {
+  std::size_t vertices = 0;
+  std::size_t tets = 0;      ///< tets of the piece that no membrane crosses
+  bool touches_hull = false;
+  int b1 = 0;                ///< handles (loops that cannot be contracted in the piece)
+  int b2 = 0;                ///< enclosed voids (membrane blisters count: they are harmless)
+};
+
+struct CutTopology {
+  std::vector<PieceTopology> pieces;  ///< by size, largest first
+  /// Every piece is connected by construction; these summarise the pass criterion.
+  int pieces_with_handles = 0;        ///< b1 > 0
+  int pieces_off_shell = 0;           ///< no contact with ∂H (floating silicone)
+  bool all_balls() const { return pieces_with_handles == 0 && pieces_off_shell == 0; }
+};
+
+}  // namespace moldcell::planner

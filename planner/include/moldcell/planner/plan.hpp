@@ -1,0 +1,88 @@
+#pragma once
+// The cut-layout planner (issue 3, paper §4): analysis surface → parting directions → mold
+// volume (TetGen) → boundary partition → escape paths → parting and additional membrane edges →
+// membrane surface (marching tetrahedra) → smoothing, with the quality figures of DESIGN.md.
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include <moldcell/core/config.hpp>
+#include <moldcell/core/error.hpp>
+#include <moldcell/core/mesh.hpp>
+#include <moldcell/core/progress.hpp>
+#include <moldcell/planner/analysis_surface.hpp>
+#include <moldcell/planner/cut_topology.hpp>
+#include <moldcell/planner/escape_paths.hpp>
+#include <moldcell/planner/membrane_edges.hpp>
+#include <moldcell/planner/membrane_mesh.hpp>
+#include <moldcell/planner/mold_volume.hpp>
+#include <moldcell/planner/parting_directions.hpp>
+#include <moldcell/planner/smoothing.hpp>
+#include <moldcell/planner/tet_volume.hpp>
+
+namespace moldcell::planner {
+
+struct PlanParams {
+  AnalysisSurfaceParams analysis;
+  PartingDirectionParams directions;
+  MoldVolumeParams volume;
+  EscapePathParams escape;
+  MembraneEdgeParams membranes;
+  MembraneParams meshing;
+  SmoothingParams smoothing;
+  /// Also plan with plain Euclidean escape paths and report that layout's median membrane
+  /// angle at M next to the weighted one (shows what the weighting does; costs a second
+  /// escape-path, membrane and meshing pass). Default true.
+  bool compare_unweighted = true;
+  /// Check the input for self-intersections first (exact, CGAL) so the failure names the cause.
+  /// Default true.
+  bool check_self_intersections = true;
+};
+void describe(PlanParams& p, core::FieldVisitor& v);
+
+struct StageTime {
+  std::string stage;
+  double seconds = 0;
+};
+
+/// Figures that say whether the cut layout is good (DESIGN.md "What makes a mold good").
+struct PlanQuality {
+  CutTopology topology;                 ///< pieces after cutting along every membrane
+  double median_angle_deg = 0;          ///< angle at which membranes meet M (90 = perpendicular)
+  double median_angle_unweighted_deg = -1;  ///< the same with plain Euclidean paths; −1 if not run
+  std::size_t angle_samples = 0;        ///< membrane edges on M that entered the median
+  double membrane_area_mm2 = 0;
+  double object_area_mm2 = 0;
+  double membrane_area_ratio = 0;       ///< membrane area / object area
+  std::uint32_t membrane_patches = 0;
+};
+
+struct CutLayout {
+  core::Mesh analysis_surface;          ///< the M the volume was built on
+  PartingDirections directions;
+  MoldVolume volume;                    ///< tets, boundary, hull sides
+  EdgeCuts cuts;
+  VolumeLabels labels;
+  MembraneSurface membranes;            ///< smoothed
+  PlanQuality quality;
+  std::vector<StageTime> times;
+  std::size_t parting_edges = 0, additional_edges = 0, edges = 0;
+  /// The membrane test's work: loops built, their spanning triangles, and how many of those
+  /// needed the exact AABB test (the rest were rejected by the clearance-ball test).
+  std::size_t loops_tested = 0, loop_triangles = 0, loop_triangles_exact = 0;
+  double target_edge_mm = 0;
+  bool analysis_decimated = false;
+};
+
+/// Plans the cut layout of `model` (closed, manifold, outward, no self-intersections, no sealed
+/// voids; `name` is used in messages). Errors: InvalidMesh (naming the defect and pointing to
+/// --repair where that helps), Unsupported (a sealed internal void), Internal, Cancelled.
+core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, const PlanParams& params,
+                             core::Progress& progress);
+
+/// plan.json: directions, counts, per-stage times, quality figures and the resolved config.
+nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params);
+
+}  // namespace moldcell::planner

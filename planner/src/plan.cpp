@@ -1,0 +1,320 @@
+#include <moldcell/planner/plan.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+
+#include <fmt/format.h>
+
+#include <moldcell/core/validate.hpp>
+#include <moldcell/planner/boundary_partition.hpp>
+
+#include "cut_topology_impl.hpp"
+#include "edge_graph.hpp"
+#include "escape_paths.hpp"
+#include "membrane_edges.hpp"
+#include "surface_index.hpp"
+
+namespace moldcell::planner {
+
+void describe(PlanParams& p, core::FieldVisitor& v) {
+  v.object("analysis", [&](core::FieldVisitor& w) { describe(p.analysis, w); });
+  v.object("directions", [&](core::FieldVisitor& w) { describe(p.directions, w); });
+  v.object("volume", [&](core::FieldVisitor& w) { describe(p.volume, w); });
+  v.object("escape", [&](core::FieldVisitor& w) { describe(p.escape, w); });
+  v.object("membranes", [&](core::FieldVisitor& w) { describe(p.membranes, w); });
+  v.object("meshing", [&](core::FieldVisitor& w) { describe(p.meshing, w); });
+  v.object("smoothing", [&](core::FieldVisitor& w) { describe(p.smoothing, w); });
+  v.field("compare_unweighted", p.compare_unweighted);
+  v.field("check_self_intersections", p.check_self_intersections);
+}
+
+namespace {
+
+class Stopwatch {
+ public:
+  explicit Stopwatch(std::vector<StageTime>& times) : times_(times) {}
+  void lap(const char* stage) {
+    const auto now = std::chrono::steady_clock::now();
+    times_.push_back({stage, std::chrono::duration<double>(now - last_).count()});
+    last_ = now;
+  }
+
+ private:
+  std::vector<StageTime>& times_;
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+double median(std::vector<double> values) {
+  if (values.empty()) return 0;
+  const auto mid = values.begin() + values.size() / 2;
+  std::nth_element(values.begin(), mid, values.end());
+  return *mid;
+}
+
+// Angles (degrees, 90 = perpendicular) between C and M along C's traces on M: for every face
+// edge joining two Object points, the face's plane against M's plane at the edge midpoint.
+std::vector<double> membrane_angles(const MembraneSurface& c, const core::Mesh& object, const SurfaceIndex& index) {
+  std::vector<double> angles;
+  for (std::size_t f = 0; f < c.faces.size(); ++f) {
+    const auto& t = c.faces[f];
+    const core::Vec3 n = core::normalized(
+        core::cross(c.points[t[1]] - c.points[t[0]], c.points[t[2]] - c.points[t[0]]));
+    if (core::norm(n) == 0) continue;
+    for (int k = 0; k < 3; ++k) {
+      const auto a = t[k], b = t[(k + 1) % 3];
+      if (c.point_constraint[a] != static_cast<std::uint8_t>(MembranePoint::Object) ||
+          c.point_constraint[b] != static_cast<std::uint8_t>(MembranePoint::Object))
+        continue;
+      const auto hit = index.closest((c.points[a] + c.points[b]) * 0.5);
+      const core::Vec3 m = core::normalized(core::triangle_normal(object, object.triangles[hit.face]));
+      const double cosine = std::min(1.0, std::abs(core::dot(n, m)));
+      angles.push_back(std::acos(cosine) * 180.0 / std::numbers::pi);
+    }
+  }
+  return angles;
+}
+
+double area(const MembraneSurface& c) {
+  double a = 0;
+  for (const auto& t : c.faces)
+    a += 0.5 * core::norm(core::cross(c.points[t[1]] - c.points[t[0]], c.points[t[2]] - c.points[t[0]]));
+  return a;
+}
+
+struct LayoutPass {
+  EscapePaths paths;
+  MembraneEdges edges;
+  EdgeCuts cuts;
+  MembraneSurface membranes;
+};
+
+struct Context {
+  const TetVolume& volume;
+  const EdgeGraph& graph;
+  const std::vector<std::array<std::uint32_t, 6>>& tet_edges;
+  const DistanceField& distance;
+  const core::Mesh& object;
+  const SurfaceIndex& object_index;
+  const HullQuery& hull;
+  const core::Mesh& hull_mesh;
+};
+
+// Escape paths → membrane edges → membrane surface → smoothing, for one metric.
+core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& params, const EscapePathParams& escape,
+                                     core::Progress& progress, Stopwatch* watch) {
+  LayoutPass pass;
+  auto paths = escape_paths(ctx.volume, ctx.graph, ctx.distance, escape);
+  if (!paths) return tl::unexpected(paths.error());
+  pass.paths = std::move(*paths);
+  if (watch) watch->lap("escape paths");
+  auto edges = membrane_edges(ctx.volume, ctx.graph, ctx.distance, pass.paths, ctx.object, ctx.object_index,
+                              ctx.hull, params.membranes, progress);
+  if (!edges) return tl::unexpected(edges.error());
+  pass.edges = std::move(*edges);
+  pass.cuts = tet_edge_cuts(ctx.tet_edges, pass.edges.cut);
+  if (watch) watch->lap("membrane edges");
+  auto surface = extract_membranes(ctx.volume, pass.cuts, params.meshing, &progress);
+  if (!surface) return tl::unexpected(surface.error());
+  pass.membranes = std::move(*surface);
+  if (watch) watch->lap("membrane meshing");
+  auto smoothed = smooth_membranes(pass.membranes, ctx.object, ctx.hull_mesh, params.smoothing, &progress);
+  if (!smoothed) return tl::unexpected(smoothed.error());
+  if (watch) watch->lap("smoothing");
+  return pass;
+}
+
+core::Result<void> check_input(const core::Mesh& model, const std::string& name, const PlanParams& params) {
+  core::ValidateParams vp;
+  vp.check_self_intersections = params.check_self_intersections;
+  auto report = core::validate(model, vp);
+  if (!report) return tl::unexpected(report.error());
+  if (report->internal_voids > 0)
+    return core::fail(core::ErrorCode::Unsupported,
+                      fmt::format("{} has {} sealed internal void(s): a sealed void cannot be cast (no silicone "
+                                  "can reach it and the cast could not be demolded around it); --repair fills it",
+                                  name, report->internal_voids));
+  if (!report->closed || !report->manifold || !report->oriented)
+    return core::fail(core::ErrorCode::InvalidMesh,
+                      fmt::format("{} is not a closed, manifold, consistently oriented surface ({}); run with --repair",
+                                  name, report->reason));
+  if (report->self_intersecting_pairs > 0)
+    return core::fail(core::ErrorCode::InvalidMesh,
+                      fmt::format("{} intersects itself ({} pairs of faces); the mold volume cannot be tetrahedralised; "
+                                  "run with --repair",
+                                  name, report->self_intersecting_pairs));
+  if (!report->outward)
+    return core::fail(core::ErrorCode::InvalidMesh, fmt::format("{} is inside out; run with --repair", name));
+  for (std::size_t s = 0; s < report->shells.size(); ++s)
+    if (report->shells[s].enclosed_by >= 0)
+      return core::fail(core::ErrorCode::Unsupported,
+                        fmt::format("{} has a shell inside another shell: nested parts cannot be cast in one mold", name));
+  return {};
+}
+
+}  // namespace
+
+core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, const PlanParams& params,
+                             core::Progress& progress) {
+  CutLayout out;
+  Stopwatch watch(out.times);
+  if (auto ok = check_input(model, name, params); !ok) return tl::unexpected(ok.error());
+  watch.lap("validation");
+
+  auto analysis = analysis_surface(model, params.analysis, progress);
+  if (!analysis) return tl::unexpected(analysis.error());
+  out.analysis_surface = std::move(analysis->mesh);
+  out.target_edge_mm = analysis->target_edge_mm;
+  out.analysis_decimated = analysis->decimated;
+  const core::Mesh& object = out.analysis_surface;
+  watch.lap("analysis surface");
+
+  auto directions = parting_directions(object, params.directions, progress);
+  if (!directions) return tl::unexpected(directions.error());
+  out.directions = *directions;
+  watch.lap("parting directions");
+
+  auto volume = build_mold_volume(object, out.target_edge_mm, params.volume, progress);
+  if (!volume) return tl::unexpected(volume.error());
+  out.volume = std::move(*volume);
+  TetVolume& vol = out.volume.volume;
+  watch.lap("tetrahedra");
+
+  vol.hull_side = partition_boundary(vol.points, vol.hull_faces, out.directions.d1, out.directions.d2);
+  const EdgeGraph graph = build_edge_graph(vol.points.size(), vol.tets);
+  const auto tet_edges = tet_edge_ids(graph, vol.tets);
+  out.edges = graph.edges.size();
+  const SurfaceIndex object_index(object);
+  auto distance = distance_to_object(vol, graph, object_index, progress);
+  if (!distance) return tl::unexpected(distance.error());
+  const core::Mesh hull_mesh = hull_surface_mesh(vol);
+  const SurfaceIndex hull_index(hull_mesh);
+  core::Vec3 centre{};
+  for (const auto& p : hull_mesh.vertices) centre += p;
+  centre = centre / static_cast<double>(hull_mesh.vertices.size());
+  const HullQuery hull{&hull_index, centre, out.target_edge_mm * params.volume.hull_edge_factor,
+                       0.8 * params.volume.mold_margin_mm};
+  watch.lap("distances");
+
+  const Context ctx{vol, graph, tet_edges, *distance, object, object_index, hull, hull_mesh};
+  auto pass = layout_pass(ctx, params, params.escape, progress, &watch);
+  if (!pass) return tl::unexpected(pass.error());
+  out.cuts = std::move(pass->cuts);
+  out.membranes = std::move(pass->membranes);
+  out.parting_edges = pass->edges.stats.parting;
+  out.additional_edges = pass->edges.stats.additional;
+  out.loops_tested = pass->edges.stats.loops_tested;
+  out.loop_triangles = pass->edges.stats.triangles_built;
+  out.loop_triangles_exact = pass->edges.stats.triangles_exact;
+
+  std::vector<std::uint8_t> cut(graph.edges.size());
+  for (std::size_t e = 0; e < cut.size(); ++e) cut[e] = pass->edges.cut[e] != EdgeCut::None;
+  auto complex = cut_complex(vol, out.volume.tet_neighbors, graph, tet_edges, cut, out.volume.object_face_shell,
+                             out.volume.object_shells);
+  out.quality.topology = std::move(complex.topology);
+  out.labels.point_side = pass->paths.point_side;
+  out.labels.piece_count = static_cast<int>(out.quality.topology.pieces.size());
+  out.labels.tet_side.resize(vol.tets.size());
+  out.labels.tet_piece.resize(vol.tets.size());
+  for (std::size_t t = 0; t < vol.tets.size(); ++t) {
+    int ones = 0;
+    std::array<std::int32_t, 4> pieces{};
+    for (int k = 0; k < 4; ++k) {
+      ones += out.labels.point_side[vol.tets[t][k]] == 1;
+      pieces[k] = complex.point_piece[vol.tets[t][k]];
+    }
+    out.labels.tet_side[t] = ones >= 2 ? 1 : 2;
+    std::sort(pieces.begin(), pieces.end());
+    std::int32_t best = pieces[0];
+    int best_run = 0;
+    for (int k = 0, run = 0; k < 4; ++k) {
+      run = (k > 0 && pieces[k] == pieces[k - 1]) ? run + 1 : 1;
+      if (run > best_run) best_run = run, best = pieces[k];
+    }
+    out.labels.tet_piece[t] = best;
+  }
+  watch.lap("topology");
+
+  const auto angles = membrane_angles(out.membranes, object, object_index);
+  out.quality.median_angle_deg = median(angles);
+  out.quality.angle_samples = angles.size();
+  out.quality.membrane_area_mm2 = area(out.membranes);
+  out.quality.object_area_mm2 = core::surface_area(model);
+  out.quality.membrane_area_ratio = out.quality.membrane_area_mm2 / out.quality.object_area_mm2;
+  out.quality.membrane_patches = out.membranes.patch_count;
+  watch.lap("quality");
+
+  if (params.compare_unweighted) {
+    EscapePathParams plain = params.escape;
+    plain.weighted = false;
+    auto other = layout_pass(ctx, params, plain, progress, nullptr);
+    if (!other) return tl::unexpected(other.error());
+    out.quality.median_angle_unweighted_deg = median(membrane_angles(other->membranes, object, object_index));
+    watch.lap("unweighted comparison");
+  }
+  progress.update("done", 1.0);
+  return out;
+}
+
+nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
+  using nlohmann::json;
+  auto vec = [](const core::Vec3& v) { return json::array({v.x, v.y, v.z}); };
+  json j;
+  j["directions"] = {{"d1", vec(layout.directions.d1)},
+                     {"d2", vec(layout.directions.d2)},
+                     {"hidden_fraction_d1", layout.directions.hidden_fraction_d1},
+                     {"hidden_fraction_d2", layout.directions.hidden_fraction_d2},
+                     {"hidden_fraction_pair", layout.directions.hidden_fraction_pair},
+                     {"directions_tested", layout.directions.directions_tested}};
+  const auto& vol = layout.volume.volume;
+  std::size_t cut_tets = 0;
+  for (auto m : layout.cuts.tet_edge_mask) cut_tets += m != 0;
+  j["counts"] = {{"analysis_vertices", layout.analysis_surface.vertices.size()},
+                 {"analysis_triangles", layout.analysis_surface.triangles.size()},
+                 {"analysis_decimated", layout.analysis_decimated},
+                 {"target_edge_mm", layout.target_edge_mm},
+                 {"object_shells", layout.volume.object_shells},
+                 {"volume_points", vol.points.size()},
+                 {"tets", vol.tets.size()},
+                 {"edges", layout.edges},
+                 {"hull_faces", vol.hull_faces.size()},
+                 {"parting_edges", layout.parting_edges},
+                 {"additional_edges", layout.additional_edges},
+                 {"cut_tets", cut_tets},
+                 {"loops_tested", layout.loops_tested},
+                 {"loop_triangles", layout.loop_triangles},
+                 {"loop_triangles_exact", layout.loop_triangles_exact},
+                 {"membrane_points", layout.membranes.points.size()},
+                 {"membrane_faces", layout.membranes.faces.size()}};
+  json times = json::object();
+  double total = 0;
+  for (const auto& t : layout.times) {
+    times[t.stage] = t.seconds;
+    total += t.seconds;
+  }
+  times["total"] = total;
+  j["times_s"] = times;
+  const auto& q = layout.quality;
+  json pieces = json::array();
+  for (const auto& p : q.topology.pieces)
+    pieces.push_back({{"vertices", p.vertices}, {"tets", p.tets}, {"touches_hull", p.touches_hull}, {"b1", p.b1},
+                      {"b2", p.b2}});
+  j["quality"] = {{"pieces", pieces},
+                  {"piece_count", q.topology.pieces.size()},
+                  {"pieces_with_handles", q.topology.pieces_with_handles},
+                  {"pieces_off_shell", q.topology.pieces_off_shell},
+                  {"all_pieces_balls", q.topology.all_balls()},
+                  {"median_membrane_angle_deg", q.median_angle_deg},
+                  {"median_membrane_angle_unweighted_deg",
+                   q.median_angle_unweighted_deg < 0 ? json(nullptr) : json(q.median_angle_unweighted_deg)},
+                  {"membrane_angle_samples", q.angle_samples},
+                  {"membrane_area_mm2", q.membrane_area_mm2},
+                  {"object_area_mm2", q.object_area_mm2},
+                  {"membrane_area_ratio", q.membrane_area_ratio},
+                  {"membrane_patches", q.membrane_patches}};
+  j["config"] = core::to_json(params);
+  return j;
+}
+
+}  // namespace moldcell::planner
