@@ -301,19 +301,27 @@ core::Result<MembraneSurface> extract_membranes(const TetVolume& volume, const E
   if (!add_boundary(volume.object_faces, MembranePoint::Object) || !add_boundary(volume.hull_faces, MembranePoint::Hull))
     return core::fail(ErrorCode::InvalidArgument, "membranes: a boundary face has a bad or repeated corner index");
 
-  std::size_t active = 0, triangle_bound = 0;
+  // Sizes: exact for faces, upper bounds for points; shared midpoints and centres are expected
+  // in about 4 (edges) and 2 (faces) tets each, the maps grow if that is too few.
+  std::size_t active = 0, triangle_count = 0, edge_refs = 0, face_refs = 0, centres = 0;
   for (std::size_t t = 0; t < nt; ++t)
     if (const auto m = cuts.tet_edge_mask[t] & 63) {
       ++active;
-      triangle_bound += marching_case(m, cuts.tet_edge_kind.empty() ? 0 : cuts.tet_edge_kind[t]).triangle_count;
+      const auto& mc = marching_case(m, cuts.tet_edge_kind.empty() ? 0 : cuts.tet_edge_kind[t]);
+      triangle_count += mc.triangle_count;
+      edge_refs += std::popcount(unsigned(mc.used_vertices & 63u));
+      face_refs += std::popcount(unsigned(mc.used_vertices >> kFaceCentre0) & 15u);
+      centres += (mc.used_vertices >> kTetCentre) & 1u;
     }
 
   MembraneSurface out;
-  out.faces.reserve(triangle_bound);
-  out.face_kind.reserve(triangle_bound);
-  out.face_tet.reserve(triangle_bound);
-  OpenMap<std::uint64_t> edge_ids(2 * active);
-  OpenMap<FaceKey> face_ids(active);
+  out.faces.reserve(triangle_count);
+  out.face_kind.reserve(triangle_count);
+  out.face_tet.reserve(triangle_count);
+  out.points.reserve(edge_refs / 3 + face_refs / 2 + centres + 16);
+  out.point_constraint.reserve(out.points.capacity());
+  OpenMap<std::uint64_t> edge_ids(edge_refs / 4);
+  OpenMap<FaceKey> face_ids(face_refs / 2);
   auto new_point = [&](const core::Vec3& p, std::uint8_t constraint) {
     out.points.push_back(p);
     out.point_constraint.push_back(constraint);
@@ -372,12 +380,8 @@ core::Result<MembraneSurface> extract_membranes(const TetVolume& volume, const E
   auto topo = detail::build_topology(out.faces, out.points.size(), out.face_kind, params.parallel);
   out.patch_count = detail::label_patches(out.faces, topo, out.face_patch, params.orient_patches);
   for (std::size_t v = 0; v < out.points.size(); ++v) {
-    if (out.point_constraint[v] != std::uint8_t(MembranePoint::Interior)) continue;
-    for (auto k = topo.ring_offset[v]; k < topo.ring_offset[v + 1]; ++k)
-      if (topo.ring_feature[k]) {
-        out.point_constraint[v] = std::uint8_t(MembranePoint::Polyline);
-        break;
-      }
+    if (out.point_constraint[v] == std::uint8_t(MembranePoint::Interior) && topo.on_feature(v))
+      out.point_constraint[v] = std::uint8_t(MembranePoint::Polyline);
   }
   if (progress) progress->update("membranes", 1.0);
   return out;

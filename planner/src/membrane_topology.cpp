@@ -32,38 +32,40 @@ void for_range(std::size_t n, bool parallel, const std::function<void(std::size_
 MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>& faces, std::size_t point_count,
                                 const std::vector<std::uint8_t>& face_kind, bool parallel) {
   const std::size_t nf = faces.size();
+  MembraneTopology topo;
   // Vertex → face incidence (CSR), faces in increasing order per vertex.
-  std::vector<std::uint32_t> inc_offset(point_count + 1, 0);
+  auto& offset = topo.slot_offset;
+  offset.assign(point_count + 1, 0);
   for (const auto& t : faces)
-    for (auto v : t) ++inc_offset[v + 1];
-  for (std::size_t v = 0; v < point_count; ++v) inc_offset[v + 1] += inc_offset[v];
-  std::vector<std::uint32_t> incident(inc_offset.back());
+    for (auto v : t) ++offset[v + 1];
+  for (std::size_t v = 0; v < point_count; ++v) offset[v + 1] += offset[v];
+  std::unique_ptr<std::uint32_t[]> incident(new std::uint32_t[offset.back()]);
   {
-    std::vector<std::uint32_t> cursor(inc_offset.begin(), inc_offset.end() - 1);
+    std::vector<std::uint32_t> cursor(offset.begin(), offset.end() - 1);
     for (std::size_t f = 0; f < nf; ++f)
       for (auto v : faces[f]) incident[cursor[v]++] = static_cast<std::uint32_t>(f);
   }
 
-  MembraneTopology topo;
   topo.face_neighbour.assign(nf, {kNoFace, kNoFace, kNoFace});
-  // A vertex has at most two ring entries per incident face; rings are written at that bound
-  // and compacted afterwards.
-  std::vector<std::uint32_t> ring_tmp(2 * incident.size());
-  std::vector<std::uint8_t> faces_tmp(ring_tmp.size()), feature_tmp(ring_tmp.size());
-  std::vector<std::uint32_t> ring_size(point_count, 0);
+  // At most two ring entries per incident face (uninitialised: only counted entries are read).
+  const std::size_t slots = 2 * std::size_t(offset.back());
+  topo.ring.reset(new std::uint32_t[slots]);
+  topo.ring_faces.reset(new std::uint8_t[slots]);
+  topo.ring_feature.reset(new std::uint8_t[slots]);
+  topo.ring_count.assign(point_count, 0);
 
   for_range(point_count, parallel, [&](std::size_t begin, std::size_t end) {
     std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;  // (neighbour, face)
     for (std::size_t v = begin; v < end; ++v) {
       pairs.clear();
-      for (auto k = inc_offset[v]; k < inc_offset[v + 1]; ++k) {
+      for (auto k = offset[v]; k < offset[v + 1]; ++k) {
         const auto f = incident[k];
         for (auto w : faces[f])
           if (w != v) pairs.emplace_back(w, f);
       }
       std::sort(pairs.begin(), pairs.end());
       pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
-      const std::size_t out = 2 * inc_offset[v];
+      const std::size_t out = topo.ring_begin(v);
       std::uint32_t n = 0;
       for (std::size_t i = 0; i < pairs.size();) {
         std::size_t j = i;
@@ -72,9 +74,9 @@ MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>&
         const auto w = pairs[i].first;
         const bool manifold_same_kind =
             count == 2 && face_kind[pairs[i].second] == face_kind[pairs[i + 1].second];
-        ring_tmp[out + n] = w;
-        faces_tmp[out + n] = static_cast<std::uint8_t>(std::min<std::size_t>(count, 255));
-        feature_tmp[out + n] = manifold_same_kind ? 0 : 1;
+        topo.ring[out + n] = w;
+        topo.ring_faces[out + n] = static_cast<std::uint8_t>(std::min<std::size_t>(count, 255));
+        topo.ring_feature[out + n] = manifold_same_kind ? 0 : 1;
         ++n;
         if (manifold_same_kind && v < w) {
           const auto f1 = pairs[i].second, f2 = pairs[i + 1].second;
@@ -87,22 +89,7 @@ MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>&
         }
         i = j;
       }
-      ring_size[v] = n;
-    }
-  });
-
-  topo.ring_offset.assign(point_count + 1, 0);
-  for (std::size_t v = 0; v < point_count; ++v) topo.ring_offset[v + 1] = topo.ring_offset[v] + ring_size[v];
-  const std::size_t total = topo.ring_offset.back();
-  topo.ring.resize(total);
-  topo.ring_faces.resize(total);
-  topo.ring_feature.resize(total);
-  for_range(point_count, parallel, [&](std::size_t begin, std::size_t end) {
-    for (std::size_t v = begin; v < end; ++v) {
-      const std::size_t from = 2 * inc_offset[v], to = topo.ring_offset[v];
-      std::copy_n(ring_tmp.begin() + from, ring_size[v], topo.ring.begin() + to);
-      std::copy_n(faces_tmp.begin() + from, ring_size[v], topo.ring_faces.begin() + to);
-      std::copy_n(feature_tmp.begin() + from, ring_size[v], topo.ring_feature.begin() + to);
+      topo.ring_count[v] = n;
     }
   });
   return topo;

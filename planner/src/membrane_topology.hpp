@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <vector>
 
 namespace moldcell::planner::detail {
@@ -15,17 +16,27 @@ namespace moldcell::planner::detail {
 inline constexpr std::uint32_t kNoFace = 0xffffffffu;
 
 struct MembraneTopology {
-  /// Ring of vertex v: ring[ring_offset[v] .. ring_offset[v+1]), neighbours sorted by id.
-  std::vector<std::uint32_t> ring_offset;
-  std::vector<std::uint32_t> ring;
+  /// Ring of vertex v: entries ring_begin(v) .. ring_end(v), neighbours sorted by id. Rings are
+  /// stored at an upper bound of their size (two entries per incident face), without compaction.
+  std::vector<std::uint32_t> slot_offset;  ///< per vertex + 1: incident faces before it
+  std::vector<std::uint32_t> ring_count;   ///< per vertex: its number of neighbours
+  std::unique_ptr<std::uint32_t[]> ring;
   /// Per ring entry: number of faces on the edge (saturates at 255).
-  std::vector<std::uint8_t> ring_faces;
+  std::unique_ptr<std::uint8_t[]> ring_faces;
   /// Per ring entry: 1 when the edge is a feature edge: not exactly two faces, or two faces of
   /// different kinds.
-  std::vector<std::uint8_t> ring_feature;
+  std::unique_ptr<std::uint8_t[]> ring_feature;
   /// Per face and edge slot i (edge faces[i]–faces[(i+1)%3]): the face across that edge when the
   /// edge is manifold and both faces have the same kind, else kNoFace.
   std::vector<std::array<std::uint32_t, 3>> face_neighbour;
+
+  std::size_t ring_begin(std::size_t v) const { return 2 * std::size_t(slot_offset[v]); }
+  std::size_t ring_end(std::size_t v) const { return ring_begin(v) + ring_count[v]; }
+  bool on_feature(std::size_t v) const {
+    for (auto k = ring_begin(v); k < ring_end(v); ++k)
+      if (ring_feature[k]) return true;
+    return false;
+  }
 };
 
 MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>& faces, std::size_t point_count,

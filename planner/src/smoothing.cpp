@@ -1,6 +1,7 @@
 #include <moldcell/planner/smoothing.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <memory>
 
 #include <fmt/format.h>
@@ -64,7 +65,7 @@ core::Result<SmoothingStats> smooth_membranes(MembraneSurface& surface, const co
   detail::for_range(nv, params.parallel, [&](std::size_t begin, std::size_t end) {
     for (std::size_t v = begin; v < end; ++v) {
       const int s = surface_of(constraint[v]);
-      const auto k0 = topo.ring_offset[v], k1 = topo.ring_offset[v + 1];
+      const auto k0 = topo.ring_begin(v), k1 = topo.ring_end(v);
       if (k0 == k1) continue;  // isolated: a corner
       int features = 0, on_surface = 0;
       bool free_boundary = false;
@@ -102,17 +103,27 @@ core::Result<SmoothingStats> smooth_membranes(MembraneSurface& surface, const co
   }
 
   auto& pos = surface.points;
-  std::vector<SurfaceIndex::Closest> hint(nv);
-  std::vector<double> moved(nv, 0.0);
+  // Per vertex on M or ∂H: the face of its last projection, the hint for the next query (its
+  // position is the point that projection returned).
+  std::vector<std::uint32_t> hint_face(nv, 0);
+  std::atomic<double> max_moved{0.0};
+  auto record_move = [&](double local) {
+    double seen = max_moved.load(std::memory_order_relaxed);
+    while (local > seen && !max_moved.compare_exchange_weak(seen, local, std::memory_order_relaxed)) {
+    }
+  };
   // First, every vertex on M or ∂H onto it.
   detail::for_range(nv, params.parallel, [&](std::size_t begin, std::size_t end) {
+    double local = 0;
     for (std::size_t v = begin; v < end; ++v) {
       const int s = surface_of(constraint[v]);
       if (!s) continue;
-      hint[v] = index[s]->closest(pos[v]);
-      moved[v] = core::norm(hint[v].point - pos[v]);
-      pos[v] = hint[v].point;
+      const auto c = index[s]->closest(pos[v]);
+      local = std::max(local, core::norm(c.point - pos[v]));
+      pos[v] = c.point;
+      hint_face[v] = c.face;
     }
+    record_move(local);
   });
 
   std::vector<core::Vec3> next(pos);
@@ -124,6 +135,7 @@ core::Result<SmoothingStats> smooth_membranes(MembraneSurface& surface, const co
     }
     // 1. Polylines, re-projected onto M or ∂H.
     detail::for_range(nv, params.parallel, [&](std::size_t begin, std::size_t end) {
+      double local = 0;
       for (std::size_t v = begin; v < end; ++v) {
         if (role[v] != Role::Polyline && role[v] != Role::Trace) {
           next[v] = pos[v];
@@ -133,12 +145,14 @@ core::Result<SmoothingStats> smooth_membranes(MembraneSurface& surface, const co
         core::Vec3 q = pos[v] + ((pos[a] + pos[b]) * 0.5 - pos[v]) * lambda;
         if (role[v] == Role::Trace) {
           const int s = surface_of(constraint[v]);
-          hint[v] = index[s]->closest(q, hint[v]);
-          moved[v] = std::max(moved[v], core::norm(hint[v].point - q));
-          q = hint[v].point;
+          const auto c = index[s]->closest(q, SurfaceIndex::Closest{pos[v], hint_face[v]});
+          local = std::max(local, core::norm(c.point - q));
+          q = c.point;
+          hint_face[v] = c.face;
         }
         next[v] = q;
       }
+      record_move(local);
     });
     pos.swap(next);
     // 2. Interior vertices, polylines fixed.
@@ -149,14 +163,14 @@ core::Result<SmoothingStats> smooth_membranes(MembraneSurface& surface, const co
           continue;
         }
         core::Vec3 sum;
-        const auto k0 = topo.ring_offset[v], k1 = topo.ring_offset[v + 1];
+        const auto k0 = topo.ring_begin(v), k1 = topo.ring_end(v);
         for (auto k = k0; k < k1; ++k) sum += pos[topo.ring[k]];
         next[v] = pos[v] + (sum / double(k1 - k0) - pos[v]) * lambda;
       }
     });
     pos.swap(next);
   }
-  stats.max_projection_mm = moved.empty() ? 0.0 : *std::max_element(moved.begin(), moved.end());
+  stats.max_projection_mm = max_moved.load();
   if (progress) progress->update("smoothing", 1.0);
   return stats;
 }
