@@ -137,6 +137,11 @@ class LoopTester {
         (p1.vertex != kNone && p1.vertex == p2.vertex))
       return false;
     ++s.stats.triangles_built;
+    // Near ∂H the loop only closes up: M keeps at least the hull clearance from ∂H, and the
+    // chords there (boundary-path samples, paths ending far apart on the hull) would report
+    // crossings that say nothing about how the paths pass M. The strip is tested where one of
+    // the triangle's corners is closer to M than ∂H is.
+    if (std::min({p0.clearance, p1.clearance, p2.clearance}) >= hull_.clearance_mm) return false;
     // Conservative rejection: the triangle lies in a ball around a corner that misses M.
     if (inside_ball(p0, p1, p2) || inside_ball(p1, p0, p2) || inside_ball(p2, p0, p1)) return false;
     ++s.stats.triangles_exact;
