@@ -38,6 +38,8 @@
 
 namespace moldcell::sim {
 
+class Runner;
+
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -146,7 +148,33 @@ struct WireByte {
 
 }  // namespace
 
+/// The event loop shared by every simulated printer of the process: one thread sleeps in ppoll
+/// on all their ptys until the earliest deadline of any of them, then lets each handle what is
+/// due. Created with the first printer and gone with the last, so 32 printers cost one thread
+/// and their wake-ups coincide.
+class Runner {
+ public:
+  static std::shared_ptr<Runner> shared();
+  ~Runner();
+  void add(SimulatedPrinter::Impl* printer);
+  /// Returns once the loop will not touch `printer` again.
+  void remove(SimulatedPrinter::Impl* printer);
+
+ private:
+  Runner();
+  void run();
+  void wake();
+
+  std::mutex mu_;  // the printer list; held while the printers are stepped, not while polling
+  std::vector<SimulatedPrinter::Impl*> printers_;
+  int wake_fd_ = -1;
+  std::atomic<bool> quit_{false};
+  std::thread thread_;
+};
+
 class SimulatedPrinter::Impl {
+  friend class Runner;
+
  public:
   explicit Impl(const SimParams& p)
       : p_(p), scale_(p.time_scale), rng_(p.seed), planner_(MotionLimits::from_profile(p.printer)) {
@@ -171,8 +199,6 @@ class SimulatedPrinter::Impl {
     master_ = *m;
     port_path_ = slave_name_of(master_);
     if (auto r = update_link(); !r) return r;
-    wake_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
-    if (wake_fd_ < 0) return core::fail(core::ErrorCode::Io, std::string("eventfd: ") + std::strerror(errno));
     t0_wall_ = wall_clock();
     if (p_.on_port) p_.on_port(port_path_);
     // A board that does not reset on open booted at power-on, before any host listened.
@@ -183,20 +209,19 @@ class SimulatedPrinter::Impl {
     return {};
   }
 
-  void start_thread() { thread_ = std::thread([this] { run(); }); }
+  void start_running() {
+    runner_ = Runner::shared();
+    if (runner_) runner_->add(this);
+  }
 
   void stop() {
     if (stopped_.exchange(true)) return;
-    if (thread_.joinable()) {
-      const std::uint64_t one = 1;
-      [[maybe_unused]] ssize_t w = ::write(wake_fd_, &one, sizeof one);
-      thread_.join();
-    }
+    if (runner_) runner_->remove(this);
+    runner_.reset();
     std::lock_guard lk(mu_);
     if (master_ >= 0) ::close(master_);
     if (spare_master_ >= 0) ::close(spare_master_);
-    if (wake_fd_ >= 0) ::close(wake_fd_);
-    master_ = spare_master_ = wake_fd_ = -1;
+    master_ = spare_master_ = -1;
     if (!p_.link_path.empty()) {
       std::error_code ec;
       std::filesystem::remove(p_.link_path, ec);
@@ -288,34 +313,29 @@ class SimulatedPrinter::Impl {
   }
 
   // ---------------------------------------------------------------- main loop
-  void run() {
-    std::unique_lock lk(mu_);
-    while (!stopped_.load()) {
-      const double now = wall_clock() - t0_wall_;
-      service(now);
-      const double next = next_deadline(now);
-      pollfd fds[2];
-      int n = 0;
-      fds[n++] = {wake_fd_, POLLIN, 0};
-      if (master_ >= 0 && host_connected_) {
-        short ev = 0;
-        if (can_read(now)) ev |= POLLIN;
-        if (!tx_pending_.empty()) ev |= POLLOUT;
-        fds[n++] = {master_, ev, 0};
-      }
-      lk.unlock();
-      double wait = next - (wall_clock() - t0_wall_);
-      timespec ts{};
-      timespec* tsp = nullptr;
-      if (wait < kInf) {
-        wait = std::max(0.0, wait);
-        ts.tv_sec = static_cast<time_t>(wait);
-        ts.tv_nsec = static_cast<long>((wait - static_cast<double>(ts.tv_sec)) * 1e9);
-        tsp = &ts;
-      }
-      ::ppoll(fds, n, tsp, nullptr);
-      lk.lock();
+  /// What the last ppoll said about the master (not valid when it was not polled).
+  struct MasterPoll {
+    bool valid = false;
+    int fd = -1;  ///< the master that was polled (it may have been replaced since)
+    bool hup = false;
+    bool readable = true;  ///< POLLIN, or not asked for
+  };
+
+  /// One round of the shared loop: handles everything due by `wall` and says what to wait for.
+  /// Returns the absolute wall time of the next deadline; `fd`/`events` the master to poll
+  /// (fd < 0: none).
+  double step(double wall, const MasterPoll& mp, int& fd, short& events) {
+    std::lock_guard lk(mu_);
+    const double now = wall - t0_wall_;
+    service(now, mp);
+    fd = -1;
+    events = 0;
+    if (master_ >= 0 && host_connected_) {
+      fd = master_;
+      if (can_read(now)) events |= POLLIN;
+      if (!tx_pending_.empty()) events |= POLLOUT;
     }
+    return t0_wall_ + next_deadline(now);
   }
 
   bool stalled(double now) const { return now < stall_end_; }
@@ -324,15 +344,20 @@ class SimulatedPrinter::Impl {
   double next_deadline(double now) const {
     double t = next_event_time();
     if (!tx_.empty() && tx_pending_.empty()) t = std::min(t, std::max(tx_.front().due, stall_end_));
-    if (master_ >= 0 && !host_connected_) t = std::min(t, now + kOpenPollWall);
+    if (master_ >= 0 && !host_connected_) t = std::min(t, std::max(now, next_open_check_));
     if (stalled(now)) t = std::min(t, stall_end_);
     return t;
   }
 
-  /// Earliest byte arrival or machine timer.
+  /// The next machine timer, or the next line end on the wire: bytes before it change nothing
+  /// visible until it arrives, so the thread need not wake for each of them (they are still
+  /// delivered in time order, at their own due times).
   double next_event_time() const {
     double t = next_machine_time();
-    if (!wire_in_.empty()) t = std::min(t, std::max(wire_in_.front().due, stall_end_));
+    if (!wire_in_.empty()) {
+      const double due = wire_ends_.empty() ? wire_in_.back().due : wire_ends_.front();
+      t = std::min(t, std::max(due, stall_end_));
+    }
     return t;
   }
 
@@ -342,9 +367,10 @@ class SimulatedPrinter::Impl {
     return t;
   }
 
-  void service(double now) {
-    check_connection(now);
-    if (master_ >= 0 && host_connected_ && can_read(now)) read_master(now);
+  void service(double now, const MasterPoll& mp) {
+    check_connection(now, mp);
+    if (master_ >= 0 && host_connected_ && can_read(now) && (mp.readable || !mp.valid || mp.fd != master_))
+      read_master(now);
     // Machine timers and byte arrivals, in time order.
     for (int guard = 0; guard < 1000000; ++guard) {
       const double tm = next_machine_time();
@@ -354,20 +380,28 @@ class SimulatedPrinter::Impl {
       if (tw <= tm) {
         const char c = wire_in_.front().c;
         wire_in_.pop_front();
+        if ((c == '\n' || c == '\r') && !wire_ends_.empty()) wire_ends_.pop_front();
         deliver(c, tw);
+        // Only a completed line (or an emergency command) can change the machine's state.
+        if (c == '\n' || c == '\r') pump(t);
       } else {
         on_timers(tm);
+        pump(t);
       }
-      pump(t);
     }
     flush_tx(now);
   }
 
-  void check_connection(double now) {
+  void check_connection(double now, const MasterPoll& mp) {
     if (master_ < 0) return;
-    pollfd pf{master_, POLLIN, 0};
-    ::poll(&pf, 1, 0);
-    const bool hup = (pf.revents & POLLHUP) != 0;
+    bool hup = mp.hup;
+    if (!mp.valid || mp.fd != master_) {
+      if (!host_connected_ && now < next_open_check_) return;
+      next_open_check_ = now + kOpenPollWall;
+      pollfd pf{master_, POLLIN, 0};
+      ::poll(&pf, 1, 0);
+      hup = (pf.revents & POLLHUP) != 0;
+    }
     if (host_connected_ && hup) {
       host_connected_ = false;
       tx_.clear();
@@ -425,6 +459,7 @@ class SimulatedPrinter::Impl {
     for (char b : line) {
       wire_free_ = std::max(wire_free_, now) + byte_s_;
       wire_in_.push_back({b, wire_free_});
+      if (b == '\n' || b == '\r') wire_ends_.push_back(wire_free_);
     }
   }
 
@@ -742,6 +777,7 @@ class SimulatedPrinter::Impl {
     tx_pending_.clear();
     tx_backlog_ = 0;
     wire_in_.clear();
+    wire_ends_.clear();
     wire_line_.clear();
     port_path_.clear();
     update_link();
@@ -960,7 +996,10 @@ class SimulatedPrinter::Impl {
   /// Advances the command at the head of the ring. Returns true when something changed.
   bool step_head(double t) {
     Command& c = ring_.front();
-    const std::optional<Gcode> g = parse_gcode(c.text);
+    // The head stays where it is in the deque while it executes, so the parse (which views
+    // c.text) stays valid until complete().
+    if (head_ == HeadState::Fresh) head_gcode_ = parse_gcode(c.text);
+    const std::optional<Gcode>& g = head_gcode_;
     switch (head_) {
       case HeadState::Fresh:
         return begin_command(c, g, t);
@@ -1404,9 +1443,9 @@ class SimulatedPrinter::Impl {
   std::size_t rx_capacity_ = 128;
 
   mutable std::mutex mu_;
-  std::thread thread_;
+  std::shared_ptr<Runner> runner_;
   std::atomic<bool> stopped_{false};
-  int master_ = -1, spare_master_ = -1, wake_fd_ = -1;
+  int master_ = -1, spare_master_ = -1;
   std::string port_path_;
   double t0_wall_ = 0;
   bool host_connected_ = false;
@@ -1416,6 +1455,7 @@ class SimulatedPrinter::Impl {
   // link
   std::string wire_line_;
   std::deque<WireByte> wire_in_;
+  std::deque<double> wire_ends_;  ///< due times of the line ends in wire_in_
   double wire_free_ = 0;
   std::deque<char> rx_;
   std::deque<TxChunk> tx_;
@@ -1427,6 +1467,7 @@ class SimulatedPrinter::Impl {
   double reappear_at_ = kInf;
   double boot_end_ = kInf, boot_window_end_ = 0;
   double last_rx_ = 0;
+  double next_open_check_ = 0;
 
   // protocol
   std::string line_, ep_line_;
@@ -1439,6 +1480,7 @@ class SimulatedPrinter::Impl {
   // machine
   std::deque<Command> ring_;
   HeadState head_ = HeadState::Fresh;
+  std::optional<Gcode> head_gcode_;  ///< the head command, parsed when it started
   double head_wake_ = kInf, busy_next_ = kInf, report_next_ = kInf, autoreport_next_ = kInf;
   double gather_deadline_ = kInf, wait_next_ = kInf, runaway_at_ = kInf, residency_start_ = 0;
   bool runaway_heating_ = false;
@@ -1464,6 +1506,109 @@ class SimulatedPrinter::Impl {
   std::set<std::int64_t> layers_;
 };
 
+// ------------------------------------------------------------------ Runner
+
+std::shared_ptr<Runner> Runner::shared() {
+  static std::mutex mu;
+  static std::weak_ptr<Runner> instance;
+  std::lock_guard lk(mu);
+  auto r = instance.lock();
+  if (!r) {
+    r = std::shared_ptr<Runner>(new Runner());
+    if (r->wake_fd_ < 0) return nullptr;
+    instance = r;
+  }
+  return r;
+}
+
+Runner::Runner() {
+  wake_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  if (wake_fd_ >= 0) thread_ = std::thread([this] { run(); });
+}
+
+Runner::~Runner() {
+  quit_ = true;
+  wake();
+  if (thread_.joinable()) thread_.join();
+  if (wake_fd_ >= 0) ::close(wake_fd_);
+}
+
+void Runner::wake() {
+  const std::uint64_t one = 1;
+  [[maybe_unused]] const ssize_t w = ::write(wake_fd_, &one, sizeof one);
+}
+
+void Runner::add(SimulatedPrinter::Impl* printer) {
+  {
+    std::lock_guard lk(mu_);
+    printers_.push_back(printer);
+  }
+  wake();
+}
+
+void Runner::remove(SimulatedPrinter::Impl* printer) {
+  {
+    std::lock_guard lk(mu_);
+    printers_.erase(std::remove(printers_.begin(), printers_.end(), printer), printers_.end());
+  }
+  wake();
+}
+
+void Runner::run() {
+  // Wake-ups are rounded up by this much so that close deadlines share one (events are then
+  // handled at most this late; byte times are computed exactly, so throughput is unaffected).
+  constexpr double kSlackWall = 100e-6;
+  struct Polled {
+    SimulatedPrinter::Impl* printer;
+    int fd;
+    short events;
+  };
+  std::vector<Polled> polled;
+  std::vector<pollfd> fds;
+  std::vector<std::pair<SimulatedPrinter::Impl*, SimulatedPrinter::Impl::MasterPoll>> results;
+  while (!quit_.load()) {
+    double next = kInf;
+    polled.clear();
+    {
+      std::lock_guard lk(mu_);
+      const double wall = wall_clock();
+      for (SimulatedPrinter::Impl* p : printers_) {
+        SimulatedPrinter::Impl::MasterPoll mp;
+        for (const auto& [q, r] : results)
+          if (q == p) mp = r;
+        int fd;
+        short events;
+        next = std::min(next, p->step(wall, mp, fd, events));
+        if (fd >= 0) polled.push_back({p, fd, events});
+      }
+    }
+    fds.assign(1, pollfd{wake_fd_, POLLIN, 0});
+    for (const Polled& p : polled) fds.push_back({p.fd, p.events, 0});
+    timespec ts{};
+    timespec* tsp = nullptr;
+    if (next < kInf) {
+      const double wait = std::max(0.0, next - wall_clock()) + kSlackWall;
+      ts.tv_sec = static_cast<time_t>(wait);
+      ts.tv_nsec = static_cast<long>((wait - static_cast<double>(ts.tv_sec)) * 1e9);
+      tsp = &ts;
+    }
+    ::ppoll(fds.data(), fds.size(), tsp, nullptr);
+    if (fds[0].revents & POLLIN) {
+      std::uint64_t v;
+      [[maybe_unused]] const ssize_t r = ::read(wake_fd_, &v, sizeof v);
+    }
+    results.clear();
+    for (std::size_t i = 0; i < polled.size(); ++i) {
+      SimulatedPrinter::Impl::MasterPoll mp;
+      mp.valid = true;
+      mp.fd = polled[i].fd;
+      mp.hup = (fds[i + 1].revents & (POLLHUP | POLLERR)) != 0;
+      mp.readable = !(polled[i].events & POLLIN) || (fds[i + 1].revents & POLLIN);
+      results.emplace_back(polled[i].printer, mp);
+    }
+  }
+}
+
 // ------------------------------------------------------------------ SimulatedPrinter
 
 SimulatedPrinter::SimulatedPrinter(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -1482,7 +1627,7 @@ core::Result<std::unique_ptr<SimulatedPrinter>> SimulatedPrinter::start(const Si
                       "sim: resend_format '" + params.dialect.resend_format + "' is not one of marlin, teacup");
   auto impl = std::make_unique<Impl>(params);
   if (auto r = impl->open_initial(); !r) return tl::unexpected(r.error());
-  impl->start_thread();
+  impl->start_running();
   return std::unique_ptr<SimulatedPrinter>(new SimulatedPrinter(std::move(impl)));
 }
 
