@@ -291,6 +291,8 @@ core::Result<std::unique_ptr<Journal>> Journal::open(const std::filesystem::path
   impl->path = path;
   impl->params = params;
   if (params.exclusive) {
+    std::error_code ec;
+    if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path(), ec);
     const std::string lock_path = path.string() + ".lock";
     impl->lock_fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
     if (impl->lock_fd < 0) return fail(ErrorCode::Io, lock_path + ": cannot create the journal lock file");
@@ -371,8 +373,7 @@ core::Result<void> Journal::start_job(const std::string& name, const std::string
   impl_->pending.erase(name);
   return impl_->update_one(
       "UPDATE jobs SET state='printing', printer=?1, next_index=?2, sent_limit=MAX(sent_limit,?3), "
-      "attempts=attempts+1, message='', updated=?4, "
-      "last_line_number=CASE WHEN ?2=next_index THEN last_line_number ELSE -1 END WHERE name=?5",
+      "attempts=attempts+1, message='', updated=?4, last_line_number=-1 WHERE name=?5",
       [&](Statement& st) {
         st.bind(1, printer).bind(2, static_cast<std::int64_t>(first_index));
         st.bind(3, static_cast<std::int64_t>(std::max(reserve_to, first_index))).bind(4, unix_now()).bind(5, name);

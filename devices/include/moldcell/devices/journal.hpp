@@ -122,8 +122,9 @@ class Journal {
   core::Result<std::optional<JournalJob>> job(const std::string& name) const;
 
   /// The job starts streaming on `printer` from command `first_index` (0 or a resume point):
-  /// state Printing, attempts + 1, next_index = first_index, sent_limit = max(sent_limit,
-  /// reserve_to). Durable on return. Errors: Io, InvalidArgument (unknown job).
+  /// state Printing, attempts + 1, next_index = first_index, last_line_number = -1 (a new stream
+  /// numbers its lines afresh), sent_limit = max(sent_limit, reserve_to). Durable on return.
+  /// Errors: Io, InvalidArgument (unknown job).
   core::Result<void> start_job(const std::string& name, const std::string& printer, std::size_t first_index,
                                std::size_t reserve_to);
   /// Raises sent_limit to `limit` (never lowers it). Durable on return. Errors: Io.

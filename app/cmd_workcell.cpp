@@ -1,0 +1,269 @@
+// moldcell workcell run|status|sim: several printers from one JSON file, a queue, concurrent
+// printing, live status, and a journal that survives the controller being killed.
+
+#include <condition_variable>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <mutex>
+#include <thread>
+
+#include <unistd.h>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <moldcell/devices/workcell.hpp>
+#include <moldcell/sim/simulator.hpp>
+
+#include "common.hpp"
+
+namespace moldcell::app {
+namespace {
+
+struct WorkcellOptions {
+  std::string file;
+  std::string on_interrupted = "resume";
+  bool json = false;
+  // workcell sim
+  std::string printer;
+  std::string record;
+};
+
+// A printer's "sim" object: SimParams' scalar fields and dialect, plus "faults" (a spec string)
+// and "seed". The simulated machine is the printer's own profile.
+core::Result<sim::SimParams> sim_params(const devices::Workcell& cell, const devices::WorkcellPrinter& p) {
+  const std::string ctx = fmt::format("{}: printer {}: sim", cell.file.string(), p.name);
+  nlohmann::json j = nlohmann::json::parse(p.sim_json);
+  sim::SimParams params;
+  params.printer = p.profile;
+  std::string faults;
+  if (j.contains("faults")) {
+    if (!j["faults"].is_string()) return core::fail(core::ErrorCode::Config, ctx + ": \"faults\" must be a string");
+    faults = j["faults"].get<std::string>();
+    j.erase("faults");
+  }
+  if (j.contains("seed")) {
+    if (!j["seed"].is_number_unsigned())
+      return core::fail(core::ErrorCode::Config, ctx + ": \"seed\" must be a whole number >= 0");
+    params.seed = j["seed"].get<std::uint64_t>();
+    j.erase("seed");
+  }
+  if (auto r = core::apply_json(j, [&](core::FieldVisitor& v) { sim::describe(params, v); }, ctx); !r)
+    return tl::unexpected(r.error());
+  auto spec = sim::parse_faults(faults);
+  if (!spec) return tl::unexpected(core::Error{spec.error().code, ctx + ": " + spec.error().message});
+  params.faults = *spec;
+  return params;
+}
+
+std::string progress_text(std::size_t next, std::size_t total) {
+  return total ? fmt::format("{}/{} ({:.1f}%)", next, total, 100.0 * static_cast<double>(next) / static_cast<double>(total))
+               : std::string("-");
+}
+
+// Live status on a terminal: one line per printer, redrawn in place.
+class StatusBoard {
+ public:
+  StatusBoard(const devices::WorkcellRunner& runner, std::size_t lines)
+      : runner_(runner), lines_(lines), tty_(isatty(STDERR_FILENO) != 0) {
+    if (tty_) thread_ = std::thread([this] { loop(); });
+  }
+  ~StatusBoard() { stop(); }
+  void stop() {
+    {
+      std::lock_guard lock(mutex_);
+      stopping_ = true;
+    }
+    wake_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  void loop() {
+    std::unique_lock lock(mutex_);
+    bool drawn = false;
+    while (!stopping_) {
+      draw(drawn);
+      drawn = true;
+      wake_.wait_for(lock, std::chrono::milliseconds(500));
+    }
+    draw(drawn);
+  }
+  void draw(bool redraw) {
+    std::string out;
+    if (redraw) out += fmt::format("\x1b[{}A", lines_);
+    for (const auto& s : runner_.snapshot()) {
+      std::string line = fmt::format("{:<12.12} {:<10} {:<16.16} {:<22}", s.printer, s.state, s.job.empty() ? "-" : s.job,
+                                     s.total ? progress_text(s.next_index, s.total) : "-");
+      if (s.hotend_c > 0) line += fmt::format(" {:5.1f}°C/{:4.1f}°C", s.hotend_c, s.bed_c);
+      if (s.remaining_s >= 0) line += fmt::format(" {:.0f} s left", s.remaining_s);
+      if (!s.message.empty()) line += "  " + s.message;
+      out += "\x1b[2K" + line.substr(0, 200) + "\n";
+    }
+    std::fputs(out.c_str(), stderr);
+    std::fflush(stderr);
+  }
+
+  const devices::WorkcellRunner& runner_;
+  std::size_t lines_;
+  bool tty_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool stopping_ = false;
+  std::thread thread_;
+};
+
+nlohmann::json job_json(const devices::JournalJob& j) {
+  return {{"name", j.name},
+          {"gcode", j.gcode},
+          {"state", devices::to_string(j.state)},
+          {"printer", j.printer},
+          {"next_index", j.next_index},
+          {"last_line_number", j.last_line_number},
+          {"sent_limit", j.sent_limit},
+          {"command_count", j.command_count},
+          {"attempts", j.attempts},
+          {"message", j.message}};
+}
+
+void print_report(const devices::WorkcellReport& r, bool json) {
+  if (json) {
+    nlohmann::json out{{"jobs", nlohmann::json::array()}, {"events", nlohmann::json::array()},
+                       {"done", r.done}, {"failed", r.failed}, {"cancelled", r.cancelled}, {"queued", r.queued}};
+    for (const auto& j : r.jobs) out["jobs"].push_back(job_json(j));
+    for (const auto& e : r.events)
+      out["events"].push_back({{"time", e.time_unix_s}, {"job", e.job}, {"printer", e.printer}, {"kind", e.kind},
+                               {"detail", e.detail}});
+    std::cout << out.dump(2) << '\n';
+    return;
+  }
+  for (const auto& j : r.jobs) {
+    std::cout << fmt::format("{:<16} {:<10} {:<12} {}", j.name, devices::to_string(j.state),
+                             j.printer.empty() ? "-" : j.printer, progress_text(j.next_index, j.command_count));
+    if (j.state == devices::JournalJobState::Printing)
+      std::cout << fmt::format("  interrupted: last acknowledged command {} (line {}), nothing sent from {} on",
+                               j.next_index, j.last_line_number, j.sent_limit);
+    if (!j.message.empty()) std::cout << "  " << j.message;
+    std::cout << '\n';
+  }
+  for (const auto& e : r.events)
+    std::cout << fmt::format("  event {} {} {}: {}\n", e.kind, e.job, e.printer.empty() ? "-" : e.printer, e.detail);
+  std::cout << fmt::format("{} done, {} failed, {} cancelled, {} waiting\n", r.done, r.failed, r.cancelled, r.queued);
+}
+
+int run_workcell(const WorkcellOptions& o) {
+  auto cell = devices::load_workcell(o.file);
+  if (!cell) return report(cell.error());
+  // In-process simulators for "sim" printers without a port; they stop with the controller.
+  std::vector<std::unique_ptr<sim::SimulatedPrinter>> sims;
+  for (auto& p : cell->printers) {
+    if (p.sim_json.empty() || !p.port.empty()) continue;
+    auto params = sim_params(*cell, p);
+    if (!params) return report(params.error());
+    auto s = sim::SimulatedPrinter::start(*params);
+    if (!s) return report(s.error());
+    p.port = (*s)->port_path();
+    sims.push_back(std::move(*s));
+  }
+  devices::WorkcellRunParams params;
+  params.on_interrupted = o.on_interrupted;
+  devices::WorkcellRunner runner(*cell, params);
+  TerminalProgress interrupt;  // SIGINT cancels every running job cleanly
+  StatusBoard board(runner, cell->printers.size());
+  auto result = runner.run(interrupt);
+  board.stop();
+  for (auto& s : sims) s->stop();
+  if (!result) return report(result.error());
+  print_report(*result, o.json);
+  if (!o.json)
+    std::cout << fmt::format("journal {}: {} acknowledgements in {} batches, {} reservations, {:.3f} s in commits\n",
+                             cell->journal_path.string(), result->journal.acknowledgements, result->journal.batches,
+                             result->journal.reservations, result->journal.commit_s);
+  if (interrupt.cancelled()) return Interrupted;
+  if (result->failed > 0) return DeviceFailure;
+  if (result->queued > 0) {
+    std::cerr << "moldcell: " << result->queued
+              << " job(s) still waiting: no working printer that fits them is free (see workcell status)\n";
+    return DeviceFailure;
+  }
+  return Ok;
+}
+
+int run_status(const WorkcellOptions& o) {
+  auto cell = devices::load_workcell(o.file);
+  if (!cell) return report(cell.error());
+  auto result = devices::read_workcell_status(cell->journal_path);
+  if (!result) return report(result.error());
+  print_report(*result, o.json);
+  return Ok;
+}
+
+// One "sim" printer of the file as a process of its own, its pty linked at the printer's port:
+// a simulated printer that outlives the controller (crash-recovery dry runs and tests).
+int run_sim_printer(const WorkcellOptions& o) {
+  auto cell = devices::load_workcell(o.file);
+  if (!cell) return report(cell.error());
+  const devices::WorkcellPrinter* printer = nullptr;
+  for (const auto& p : cell->printers)
+    if (p.name == o.printer) printer = &p;
+  if (!printer) return report({core::ErrorCode::InvalidArgument, o.file + ": no printer named " + o.printer});
+  if (printer->sim_json.empty() || printer->port.empty())
+    return report({core::ErrorCode::InvalidArgument,
+                   fmt::format("{}: printer {} needs both \"sim\" and \"port\" (the link path) to run apart", o.file,
+                               o.printer)});
+  auto params = sim_params(*cell, *printer);
+  if (!params) return report(params.error());
+  params->link_path = printer->port;
+  params->record_path = o.record;
+  params->on_port = [](const std::string& path) {
+    std::fputs((path + "\n").c_str(), stdout);
+    std::fflush(stdout);
+  };
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);  // before the simulator thread exists
+  auto s = sim::SimulatedPrinter::start(*params);
+  if (!s) return report(s.error());
+  int sig = 0;
+  sigwait(&set, &sig);
+  (*s)->stop();
+  return Ok;
+}
+
+void add_workcell_command(CLI::App& root, Runner& chosen) {
+  auto* cmd = root.add_subcommand("workcell", "Run several printers from a workcell file, with a crash-safe journal");
+  cmd->require_subcommand(1);
+
+  auto run_opts = std::make_shared<WorkcellOptions>();
+  auto* run = cmd->add_subcommand("run", "Print every queued job on the printers that fit it; resume after a crash");
+  run->add_option("file", run_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  run->add_option("--on-interrupted", run_opts->on_interrupted,
+                  "Jobs the previous controller left streaming: resume (exactly where the printer is, when it can "
+                  "say) or cancel")
+      ->check(CLI::IsMember({"resume", "cancel"}));
+  run->add_flag("--json", run_opts->json, "Print the final report as JSON");
+  run->callback([&chosen, run_opts] { chosen = [run_opts] { return run_workcell(*run_opts); }; });
+
+  auto status_opts = std::make_shared<WorkcellOptions>();
+  auto* status = cmd->add_subcommand("status", "Show the journal: every job, the line each printer reached, events");
+  status->add_option("file", status_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  status->add_flag("--json", status_opts->json, "Print as JSON");
+  status->callback([&chosen, status_opts] { chosen = [status_opts] { return run_status(*status_opts); }; });
+
+  auto sim_opts = std::make_shared<WorkcellOptions>();
+  auto* simc = cmd->add_subcommand("sim", "Run one \"sim\" printer of the file as a separate process (its pty linked "
+                                          "at the printer's port) until SIGINT/SIGTERM");
+  simc->add_option("file", sim_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  simc->add_option("printer", sim_opts->printer, "Printer name")->required();
+  simc->add_option("--record", sim_opts->record, "Write the print record (JSON lines) here on exit");
+  simc->callback([&chosen, sim_opts] { chosen = [sim_opts] { return run_sim_printer(*sim_opts); }; });
+}
+
+const CommandRegistration registration{"workcell", &add_workcell_command};
+
+}  // namespace
+}  // namespace moldcell::app
