@@ -273,6 +273,7 @@ void HostProtocol::reset_numbering(std::int64_t tag) {
   bytes_in_flight_ = 0;
   history_base_ = next_line_ = resend_from_ = acked_through_ = 0;
   awaiting_resend_ok_ = false;
+  have_stale_resend_ = false;
   have_last_resend_ = false;
   same_resend_count_ = 0;
   echoes_left_ = 0;
@@ -313,7 +314,7 @@ void HostProtocol::push_in_flight(std::uint64_t line, std::size_t bytes, bool re
 }
 
 std::optional<Outgoing> HostProtocol::next_output(double now_s) {
-  if (failed_ || awaiting_resend_ok_) return std::nullopt;
+  if (failed_ || awaiting_resend_ok_ || have_stale_resend_) return std::nullopt;
   if (resend_from_ < next_line_) {
     const HistoryEntry* h = history_at(resend_from_);
     if (!h) {
@@ -460,9 +461,11 @@ void HostProtocol::handle_resend(std::uint64_t r, double now_s) {
   }
   if (r < history_base_) {
     if (printing_) {
-      fail(core::ErrorCode::Device, fmt::format("the printer asked for line {}, which is older than the {} lines "
-                                                "kept for resends; the job cannot continue without guessing",
-                                                r, history_.size()));
+      // Fatal unless a `start` follows at once: a rebooted printer asks for line 1 before (or
+      // after) its banner, and a reset is reported as such.
+      stale_resend_ = r;
+      stale_resend_deadline_ = now_s + params_.resend_ok_timeout_s;
+      have_stale_resend_ = true;
     } else {
       ++stats_.resends_ignored;
     }
@@ -540,6 +543,7 @@ void HostProtocol::handle(const Response& r, double now_s) {
       if (printing_) extra_credit_ = 1;
       break;
     case ResponseKind::Start: {
+      have_stale_resend_ = false;
       ProtocolEvent e;
       e.kind = ProtocolEvent::Kind::Reset;
       e.response = r;
@@ -584,6 +588,7 @@ double HostProtocol::next_deadline_s() const {
   double d = std::numeric_limits<double>::infinity();
   if (failed_) return d;
   if (awaiting_resend_ok_) d = std::min(d, resend_ok_deadline_);
+  if (have_stale_resend_) d = std::min(d, stale_resend_deadline_);
   if (!in_flight_.empty() || awaiting_resend_ok_) d = std::min(d, last_ok_s_ + ok_timeout_s());
   return d;
 }
@@ -591,6 +596,12 @@ double HostProtocol::next_deadline_s() const {
 void HostProtocol::on_tick(double now_s) {
   if (failed_) return;
   if (awaiting_resend_ok_ && now_s >= resend_ok_deadline_) awaiting_resend_ok_ = false;
+  if (have_stale_resend_ && now_s >= stale_resend_deadline_) {
+    fail(core::ErrorCode::Device, fmt::format("the printer asked for line {}, which is older than the {} lines "
+                                              "kept for resends; the job cannot continue without guessing",
+                                              stale_resend_, history_.size()));
+    return;
+  }
   if (in_flight_.empty() || now_s < last_ok_s_ + ok_timeout_s()) return;
   ++stats_.timeouts;
   ++consecutive_timeouts_;

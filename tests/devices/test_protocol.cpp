@@ -250,9 +250,31 @@ TEST_CASE("F8: a resend older than the history aborts a print, is ignored idle",
     }
     s.rx("Error:checksum mismatch, Last Line: 1");
     s.rx("Resend: 2");
+    s.advance(0.6);  // no `start` followed: not a reset
     CHECK(s.failures.size() == (printing ? 1u : 0u));
     if (printing) CHECK_THAT(s.failures[0], Catch::Contains("older than"));
   }
+}
+
+TEST_CASE("F21: a resend for line 1 just before `start` is a reset, not a lost history", "[devices][protocol][resend]") {
+  ProtocolParams q;
+  q.history_lines = 16;
+  Script s(q);
+  s.connect(false);
+  s.p.set_printing(true);
+  s.enqueue_moves(30);
+  for (int i = 0; i < 30; ++i) {
+    s.flush();
+    s.rx("ok");
+  }
+  s.rx("Error:Line Number is not Last Line Number+1, Last Line: 0");
+  s.rx("Resend: 1");
+  s.rx("ok");
+  CHECK(s.flush().empty());
+  s.rx("start");
+  s.advance(1);
+  CHECK(s.failures.empty());
+  CHECK(s.resets == 1);
 }
 
 TEST_CASE("F9: resend of the never-sent line, or of line 1 after a reset, is ignored", "[devices][protocol][resend]") {

@@ -228,6 +228,9 @@ class HostProtocol {
   int extra_credit_ = 0;               ///< 1: one line beyond the window (timeout, wait); reset by an ok
 
   bool awaiting_resend_ok_ = false;
+  bool have_stale_resend_ = false;     ///< a Resend older than the history, fatal unless `start` follows
+  std::uint64_t stale_resend_ = 0;
+  double stale_resend_deadline_ = 0;
   double resend_ok_deadline_ = 0;
   std::uint64_t last_resend_ = 0;
   bool have_last_resend_ = false;
