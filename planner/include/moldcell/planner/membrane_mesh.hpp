@@ -98,7 +98,7 @@ struct MarchingCase {
   std::uint16_t used_vertices = 0;                          ///< bit l set when local vertex l is used
 };
 
-/// Local vertices of face f (opposite corner f): its three edges, in kTetEdges numbering.
+/// The three edges of face f (the face opposite corner f), in kTetEdges numbering.
 inline constexpr std::array<std::array<int, 3>, 4> kTetFaceEdges{{{3, 4, 5}, {1, 2, 5}, {0, 2, 4}, {0, 1, 3}}};
 inline constexpr int kTetCentre = 10;
 inline constexpr int kLocalVertexCount = 11;
