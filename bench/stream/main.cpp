@@ -1,0 +1,150 @@
+// bench_stream: lines/s the host streams to the simulator (bytes paced at the baud rate) with and
+// without ADVANCED_OK send-ahead, next to the wire limit for the same bytes; then N printers
+// streaming at once from this one process, with the host's CPU time (getrusage per I/O thread)
+// and the whole process's (which includes the simulators).
+//
+//   bench_stream [--lines 3000] [--runs 3] [--printers 32] [--printer-lines 3000]
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <sys/resource.h>
+
+#include "host_sim_rig.hpp"
+
+using namespace moldcell;
+
+namespace {
+
+double cpu_s(int who) {
+  rusage u{};
+  getrusage(who, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-6;
+}
+
+double wall_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+struct Run {
+  bool ok = false;
+  double lines_per_s = 0;
+  double wire_lines_per_s = 0;  ///< baud/10 divided by the mean bytes of a numbered line
+  double host_cpu_s = 0;        ///< CPU of the streaming thread (the host's I/O loop)
+  double elapsed_s = 0;
+  std::size_t lines = 0;
+  std::size_t max_in_flight = 0;
+  std::string error;
+};
+
+Run stream_once(int baud, bool advanced_ok, std::size_t lines, std::uint64_t seed) {
+  e2e::RigOptions o;
+  o.baud = baud;
+  o.pace_baud = true;
+  o.advanced_ok = advanced_ok;
+  o.time_scale = 1000;  // motion is not the bottleneck: the wire is
+  o.comm_timeout_s = 5;
+  o.busy_timeout_s = 3;
+  o.seed = seed;
+  Run run;
+  auto rig = e2e::start_rig(o);
+  if (!rig) {
+    run.error = rig.error().message;
+    return run;
+  }
+  const devices::GcodeCommands program = e2e::make_program(lines, false);
+  devices::JobParams job;
+  job.program = program;
+  job.send_m73 = false;
+  devices::JobObserver quiet;
+  const double cpu0 = cpu_s(RUSAGE_THREAD);
+  const devices::JobResult r = (*rig)->host->stream(job, quiet);
+  run.host_cpu_s = cpu_s(RUSAGE_THREAD) - cpu0;
+  run.ok = r.state == devices::JobState::Completed;
+  if (!run.ok) run.error = r.error ? r.error->message : "failed";
+  run.elapsed_s = r.elapsed_s;
+  run.lines = r.acknowledged();
+  run.lines_per_s = static_cast<double>(r.acknowledged()) / r.elapsed_s;
+  const double bytes_per_line = static_cast<double>(r.stats.bytes_sent) / static_cast<double>(r.stats.lines_sent);
+  run.wire_lines_per_s = baud / 10.0 / bytes_per_line;
+  run.max_in_flight = r.stats.max_lines_in_flight;
+  return run;
+}
+
+template <class T, class F>
+double median(const std::vector<T>& v, F f) {
+  std::vector<double> x;
+  for (const auto& e : v) x.push_back(f(e));
+  std::sort(x.begin(), x.end());
+  return x.empty() ? 0 : x[x.size() / 2];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"bench_stream: host streaming throughput against the simulator"};
+  std::size_t lines = 3000, printer_lines = 3000;
+  int runs = 3, printers = 32;
+  app.add_option("--lines", lines, "Commands per single-printer run");
+  app.add_option("--runs", runs, "Runs per configuration (the median is printed)");
+  app.add_option("--printers", printers, "Printers streaming at once in the scale test (0: skip)");
+  app.add_option("--printer-lines", printer_lines, "Commands per printer in the scale test");
+  CLI11_PARSE(app, argc, argv);
+
+  std::printf("%-8s %-12s %10s %10s %7s %9s %12s\n", "baud", "mode", "lines/s", "wire l/s", "% wire", "in-flight",
+              "host CPU/s");
+  for (int baud : {115200, 250000}) {
+    for (bool adv : {true, false}) {
+      std::vector<Run> rs;
+      for (int i = 0; i < runs; ++i) {
+        Run r = stream_once(baud, adv, lines, 100 + static_cast<std::uint64_t>(i));
+        if (!r.ok) {
+          std::fprintf(stderr, "run failed: %s\n", r.error.c_str());
+          return 1;
+        }
+        rs.push_back(r);
+      }
+      const double lps = median(rs, [](const Run& r) { return r.lines_per_s; });
+      const double wire = median(rs, [](const Run& r) { return r.wire_lines_per_s; });
+      const double cpu = median(rs, [](const Run& r) { return r.host_cpu_s / r.elapsed_s; });
+      std::printf("%-8d %-12s %10.0f %10.0f %6.1f%% %9zu %11.3f\n", baud, adv ? "send-ahead" : "ping-pong", lps, wire,
+                  100.0 * lps / wire, rs.front().max_in_flight, cpu);
+    }
+  }
+
+  if (printers > 0) {
+    std::vector<Run> results(static_cast<std::size_t>(printers));
+    std::vector<std::thread> threads;
+    const double cpu0 = cpu_s(RUSAGE_SELF);
+    const double t0 = wall_s();
+    for (int i = 0; i < printers; ++i)
+      threads.emplace_back([&, i] { results[static_cast<std::size_t>(i)] = stream_once(250000, true, printer_lines, 1000 + i); });
+    for (auto& t : threads) t.join();
+    const double wall = wall_s() - t0;
+    const double process_cpu = cpu_s(RUSAGE_SELF) - cpu0;
+    double host_cpu = 0, total_lines = 0;
+    int failed = 0;
+    for (const Run& r : results) {
+      host_cpu += r.host_cpu_s;
+      total_lines += static_cast<double>(r.lines);
+      if (!r.ok) ++failed;
+    }
+    const double per = median(results, [](const Run& r) { return r.lines_per_s; });
+    const double wire = median(results, [](const Run& r) { return r.wire_lines_per_s; });
+    std::printf("\n%d printers at 250000 baud, send-ahead, %zu lines each: %d failed\n", printers, printer_lines, failed);
+    std::printf("  per printer: median %.0f lines/s (%.1f%% of the wire), total %.0f lines/s\n", per,
+                100.0 * per / wire, total_lines / wall);
+    std::printf("  host CPU: %.2f s in %.2f s wall = %.2f cores (I/O threads of the %d sessions)\n", host_cpu, wall,
+                host_cpu / wall, printers);
+    std::printf("  process CPU (host + %d simulators): %.2f s = %.2f cores\n", printers, process_cpu, process_cpu / wall);
+    if (failed) return 1;
+  }
+  return 0;
+}

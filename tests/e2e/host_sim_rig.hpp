@@ -1,0 +1,48 @@
+#pragma once
+// A host session connected to a simulated printer over a real pty, and G-code programs whose
+// print record can be compared with the file (tests/e2e and bench/stream share it).
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <moldcell/core/error.hpp>
+#include <moldcell/devices/printer_session.hpp>
+#include <moldcell/sim/simulator.hpp>
+
+namespace moldcell::e2e {
+
+/// `n` commands: heat up, home, then moves on a square spiral inside a 200 mm bed with
+/// 25-30-byte payloads (the reference's realistic line length). No M105/M110/M115/M155/M113/M73,
+/// so the host's own commands can be filtered out of the record.
+devices::GcodeCommands make_program(std::size_t n, bool heat = true);
+
+/// The record's commands without the host's own (M110, M115, M155, M113, M105, M73).
+std::vector<std::string> job_commands(const sim::PrintRecord& record);
+
+struct RigOptions {
+  std::string faults;             ///< sim fault spec
+  bool advanced_ok = true;
+  bool pace_baud = false;
+  int baud = 250000;
+  double time_scale = 1000;
+  sim::Dialect dialect{};
+  double comm_timeout_s = 1;      ///< host ok timeout (short: the sim does not sleep)
+  double busy_timeout_s = 0.5;
+  bool use_link = false;          ///< connect through SimParams::link_path (disconnect tests)
+  std::uint64_t seed = 7;
+  int rx_buffer_bytes = 128;
+  int command_buffer_lines = 4;
+};
+
+struct Rig {
+  std::unique_ptr<sim::SimulatedPrinter> sim;
+  std::unique_ptr<devices::PrinterSession> host;
+  std::string link;  ///< the symlink path when use_link
+  ~Rig();
+};
+
+/// Starts the simulator and connects a session to it. Errors from either side.
+core::Result<std::unique_ptr<Rig>> start_rig(const RigOptions& options);
+
+}  // namespace moldcell::e2e

@@ -1,0 +1,421 @@
+// Host against the simulator over a real pty: every fault class of the reference's catalogue
+// (shared/reference/host-protocol.md §5), and the print record compared with the file.
+// The simulator runs unpaced (pace_baud = false) with its clock 1000x faster than wall time,
+// so these are logic tests; throughput is measured in bench/stream.
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <thread>
+
+#include <catch2/catch.hpp>
+#include <fmt/format.h>
+
+#include "host_sim_rig.hpp"
+
+using namespace moldcell;
+using namespace moldcell::devices;
+using moldcell::e2e::job_commands;
+using moldcell::e2e::make_program;
+using moldcell::e2e::RigOptions;
+using moldcell::e2e::start_rig;
+
+namespace {
+
+/// Records acknowledgements and checks they are contiguous and increasing.
+class AckLog final : public JobObserver {
+ public:
+  void on_acknowledged(std::size_t index, std::uint64_t line) override {
+    if (!acked.empty() && index != acked.back() + 1) contiguous = false;
+    if (line <= last_line && !acked.empty()) contiguous = false;
+    last_line = line;
+    acked.push_back(index);
+    if (on_ack) on_ack(index);
+  }
+  void on_state(SessionState s) override { states.push_back(s); }
+  void on_progress(const JobProgress& p) override { last_progress = p; }
+  std::vector<std::size_t> acked;
+  std::vector<SessionState> states;
+  std::uint64_t last_line = 0;
+  bool contiguous = true;
+  JobProgress last_progress;
+  std::function<void(std::size_t)> on_ack;
+};
+
+JobParams job_of(const GcodeCommands& program, std::size_t first = 0) {
+  JobParams j;
+  j.program = program;
+  j.first_line = first;
+  j.send_m73 = true;
+  j.name = "e2e";
+  return j;
+}
+
+/// Streams `n` commands with `faults` and requires a completed job whose record equals the file.
+JobResult print_exactly(RigOptions options, std::size_t n = 3000) {
+  auto rig = start_rig(options);
+  REQUIRE(rig);
+  const GcodeCommands program = make_program(n);
+  AckLog log;
+  JobResult r = (*rig)->host->stream(job_of(program), log);
+  INFO((r.error ? r.error->message : std::string("no error")));
+  REQUIRE(r.state == JobState::Completed);
+  CHECK(r.next_index == n);
+  CHECK(log.acked.size() == n);
+  CHECK(log.contiguous);
+  CHECK(log.last_progress.fraction == Approx(1.0));
+  const auto record = job_commands((*rig)->sim->record());
+  REQUIRE(record.size() == program.commands.size());
+  CHECK(record == program.commands);
+  return r;
+}
+
+/// The job fails with `code`, a message containing `text`, and the record is a prefix of the
+/// file that covers every acknowledged command.
+JobResult fails_cleanly(RigOptions options, core::ErrorCode code, const std::string& text, std::size_t n = 3000) {
+  auto rig = start_rig(options);
+  REQUIRE(rig);
+  const GcodeCommands program = make_program(n);
+  AckLog log;
+  JobResult r = (*rig)->host->stream(job_of(program), log);
+  REQUIRE(r.state == JobState::Failed);
+  REQUIRE(r.error);
+  INFO(r.error->message);
+  CHECK(r.error->code == code);
+  CHECK_THAT(r.error->message, Catch::Contains(text, Catch::CaseSensitive::No));
+  CHECK(log.contiguous);
+  CHECK(log.acked.size() == r.acknowledged());
+  const auto record = job_commands((*rig)->sim->record());
+  REQUIRE(record.size() >= r.next_index);
+  REQUIRE(record.size() <= n);
+  CHECK(std::equal(record.begin(), record.end(), program.commands.begin()));
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("clean print with send-ahead and ping-pong: record equals the file", "[e2e]") {
+  RigOptions o;
+  auto r = print_exactly(o);
+  CHECK(r.stats.send_ahead);
+  CHECK(r.stats.max_lines_in_flight > 1);
+  CHECK(r.stats.max_bytes_in_flight <= 127);
+  o.advanced_ok = false;
+  auto p = print_exactly(o);
+  CHECK_FALSE(p.stats.send_ahead);
+  CHECK(p.stats.max_lines_in_flight == 1);
+}
+
+TEST_CASE("F1 F35: corrupted bytes are resent exactly", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "corrupt=0.0005";
+  auto r = print_exactly(o);
+  CHECK(r.stats.resends_requested > 0);
+  o.advanced_ok = false;
+  print_exactly(o);
+}
+
+TEST_CASE("F2 F3: lost lines, with lines in flight, rewind once per loss", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "drop_line=0.005";
+  auto r = print_exactly(o);
+  CHECK(r.stats.resends_requested > 0);
+  o.advanced_ok = false;
+  print_exactly(o);
+}
+
+TEST_CASE("F4 F6 F7: resend dialects (no ok after Resend, repeated Resend, Teacup rs)", "[e2e][fault][dialect]") {
+  RigOptions o;
+  o.faults = "corrupt=0.0005";
+  o.dialect.ok_after_resend = false;
+  print_exactly(o);
+  o.dialect = {};
+  o.dialect.resend_repeat = 3;
+  auto r = print_exactly(o);
+  CHECK(r.stats.resends_ignored > 0);
+  o.dialect = {};
+  o.dialect.resend_format = "teacup";
+  o.advanced_ok = false;
+  print_exactly(o);
+}
+
+TEST_CASE("F5 F9: spurious resends and resends of the never-sent line", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "resend=0.003,resend_current@500,resend_current@1500";
+  auto r = print_exactly(o);
+  CHECK(r.stats.resends_ignored > 0);
+  o.advanced_ok = false;
+  print_exactly(o);
+}
+
+TEST_CASE("F8: a resend older than the history aborts with a clear error", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "resend_old@2000:1000";
+  fails_cleanly(o, core::ErrorCode::Device, "older than");
+}
+
+TEST_CASE("F10: endless resend of one line is communication stuck", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "rerequest@1000";
+  fails_cleanly(o, core::ErrorCode::Device, "communication stuck");
+}
+
+TEST_CASE("F11 F12 F13: lost oks are recovered without loss or duplication", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "lost_ok=0.002";
+  print_exactly(o);
+  o.advanced_ok = false;
+  o.faults = "lost_ok=0.001,corrupt=0.0002";
+  auto r = print_exactly(o, 2000);
+  CHECK(r.stats.timeouts > 0);
+}
+
+TEST_CASE("F14: a printer gone silent fails the job with a timeout", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "awol@1500";
+  auto r = fails_cleanly(o, core::ErrorCode::Timeout, "Too many consecutive timeouts");
+  CHECK(r.next_index < 1500);
+}
+
+TEST_CASE("F15 F16: stalls, with and without busy keepalives, are survived", "[e2e][fault]") {
+  RigOptions o;
+  // Simulated seconds at 1000x: 0.5 s of silence (below the 1.5 s ok timeout), then 3 s (two
+  // timeouts, each answered with a numbered M105, then the printer comes back).
+  o.faults = "stall@800:500,stall@2000:3000";
+  auto r = print_exactly(o);
+  CHECK(r.stats.timeouts >= 1);
+  CHECK(r.stats.busy_lines > 0);  // M109/M190/G28 blocked with keepalives, no false timeout
+}
+
+TEST_CASE("F17: wait lines while printing", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "wait=0.01";
+  print_exactly(o);
+  o.advanced_ok = false;
+  print_exactly(o);
+}
+
+TEST_CASE("F18: Marlin's silent duplicate drop does not stall the window", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "lost_ok=0.002,drop_line=0.002";
+  o.dialect.duplicate_window = true;
+  print_exactly(o);
+}
+
+TEST_CASE("F19: lying ADVANCED_OK counters", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "bad_counters=0.01";
+  auto r = print_exactly(o);
+  CHECK(r.stats.max_bytes_in_flight <= 127);
+}
+
+TEST_CASE("F20: RX overflow bursts are recovered by resends", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "rx_overflow=0.0002";
+  print_exactly(o);
+}
+
+TEST_CASE("F21: an external reset aborts the job; it resumes from the bookmark", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "reset@1500";
+  auto rig = start_rig(o);
+  REQUIRE(rig);
+  const GcodeCommands program = make_program(3000);
+  AckLog log;
+  JobResult r = (*rig)->host->stream(job_of(program), log);
+  REQUIRE(r.state == JobState::Failed);
+  CHECK_THAT(r.error->message, Catch::Contains("reset"));
+  CHECK(r.next_index < 1500);
+  CHECK((*rig)->host->state() == SessionState::Operational);  // re-synchronised: M110, autoreports
+  AckLog log2;
+  JobResult r2 = (*rig)->host->stream(job_of(program, r.next_index), log2);
+  REQUIRE(r2.state == JobState::Completed);
+  CHECK(log2.acked.front() == r.next_index);
+  CHECK(r2.next_index == program.commands.size());
+  // Record = file[0, a) + file[next_index, n): what the printer took but never acknowledged
+  // (its queue at the reset) is at most BUFSIZE + the window.
+  const auto record = job_commands((*rig)->sim->record());
+  const std::size_t tail = program.commands.size() - r.next_index;
+  REQUIRE(record.size() >= program.commands.size());
+  const std::size_t a = record.size() - tail;
+  CHECK(a >= r.next_index);
+  CHECK(a - r.next_index <= 8);
+  CHECK(std::equal(record.begin(), record.begin() + a, program.commands.begin()));
+  CHECK(std::equal(record.begin() + a, record.end(), program.commands.begin() + r.next_index));
+}
+
+TEST_CASE("F22: reset on open and a bootloader that eats the first hellos", "[e2e][fault]") {
+  RigOptions o;
+  o.dialect.reset_on_open = true;
+  o.dialect.boot_delay_s = 1.5;
+  o.time_scale = 1;  // the bootloader window is wall time here
+  o.busy_timeout_s = 3;
+  auto rig = start_rig(o);
+  REQUIRE(rig);  // the handshake got through the 1.5 s of discarded hellos
+  GcodeCommands program;
+  for (int i = 0; i < 200; ++i) program.commands.push_back(fmt::format("G1 X{} Y{} F12000", 10 + i % 50, 10 + i % 7));
+  program.source_lines.assign(program.commands.size(), 1);
+  AckLog log;
+  JobResult r = (*rig)->host->stream(job_of(program), log);
+  REQUIRE(r.state == JobState::Completed);
+  CHECK(job_commands((*rig)->sim->record()) == program.commands);
+}
+
+TEST_CASE("F23 F26: garbage, glued oks, NULs and Latin-1 noise", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "glue=0.01,noise=0.01,garbage@1000:32";
+  print_exactly(o);
+  o.advanced_ok = false;
+  print_exactly(o);
+}
+
+TEST_CASE("F24: USB disconnect fails fast; the job resumes on the new tty", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "disconnect@1500:500";  // 0.5 s of wall time at 1000x
+  o.use_link = true;
+  auto rig = start_rig(o);
+  REQUIRE(rig);
+  const GcodeCommands program = make_program(2500, false);
+  AckLog log;
+  JobResult r = (*rig)->host->stream(job_of(program), log);
+  REQUIRE(r.state == JobState::Failed);
+  CHECK(r.error->code == core::ErrorCode::Device);
+  CHECK((*rig)->host->state() == SessionState::Error);
+  CHECK(r.next_index < 1500);
+  core::Result<void> again = core::fail(core::ErrorCode::Device, "not tried");
+  for (int i = 0; i < 50 && !again; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    again = (*rig)->host->reconnect();
+  }
+  REQUIRE(again);
+  AckLog log2;
+  JobResult r2 = (*rig)->host->stream(job_of(program, r.next_index), log2);
+  REQUIRE(r2.state == JobState::Completed);
+  const auto record = job_commands((*rig)->sim->record());
+  const std::size_t tail = program.commands.size() - r.next_index;
+  REQUIRE(record.size() >= program.commands.size());
+  const std::size_t a = record.size() - tail;
+  CHECK(a - r.next_index <= 8);
+  CHECK(std::equal(record.begin(), record.begin() + a, program.commands.begin()));
+  CHECK(std::equal(record.begin() + a, record.end(), program.commands.begin() + r.next_index));
+}
+
+TEST_CASE("F27: thermal runaway halts the printer and fails the job", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "thermal_runaway@200";
+  o.time_scale = 200;
+  auto r = fails_cleanly(o, core::ErrorCode::Device, "halted");
+  (void)r;
+}
+
+TEST_CASE("F28: Marlin's Stopped state fails the job", "[e2e][fault]") {
+  RigOptions o;
+  o.faults = "stop@1000";
+  fails_cleanly(o, core::ErrorCode::Device, "stopped");
+}
+
+TEST_CASE("F30: M112 goes out at once, with and without the emergency parser", "[e2e][fault]") {
+  for (bool ep : {true, false}) {
+    RigOptions o;
+    o.dialect.emergency_parser = ep;
+    o.time_scale = 5;  // moves take real time: the queue is full when M112 goes out
+    auto rig = start_rig(o);
+    REQUIRE(rig);
+    const GcodeCommands program = make_program(3000);
+    AckLog log;
+    auto* host = (*rig)->host.get();
+    log.on_ack = [&](std::size_t i) {
+      if (i == 50) std::thread([host] { host->emergency_stop(); }).detach();
+    };
+    JobResult r = host->stream(job_of(program), log);
+    REQUIRE(r.state == JobState::Failed);
+    CHECK_THAT(r.error->message, Catch::Contains("emergency"));
+    CHECK(host->state() == SessionState::Error);
+    CHECK(r.next_index < 200);
+    for (int i = 0; i < 100 && !(*rig)->sim->status().killed; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    CHECK((*rig)->sim->status().killed);
+  }
+}
+
+TEST_CASE("F31: pause parks and resume returns; the job stays exact", "[e2e][pause]") {
+  RigOptions o;
+  auto rig = start_rig(o);
+  REQUIRE(rig);
+  const GcodeCommands program = make_program(2000);
+  AckLog log;
+  auto* host = (*rig)->host.get();
+  std::atomic<bool> paused_once{false};
+  log.on_ack = [&](std::size_t i) {
+    if (i == 1000 && !paused_once.exchange(true)) {
+      host->pause();
+      host->pause();  // no double pause
+    }
+  };
+  class Watch final : public JobObserver {};
+  std::thread resumer([&] {
+    for (int i = 0; i < 400; ++i) {
+      if (host->state() == SessionState::Paused) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        host->resume();
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(25));
+    }
+  });
+  JobResult r = host->stream(job_of(program), log);
+  resumer.join();
+  REQUIRE(r.state == JobState::Completed);
+  CHECK(std::count(log.states.begin(), log.states.end(), SessionState::Paused) == 1);
+  CHECK(std::count(log.states.begin(), log.states.end(), SessionState::Pausing) == 1);
+  CHECK(log.contiguous);
+  // Record = file[0, k) + park + return + file[k, n).
+  const auto record = job_commands((*rig)->sim->record());
+  std::size_t k = 0;
+  while (k < program.commands.size() && record[k] == program.commands[k]) ++k;
+  REQUIRE(k >= 1000);
+  REQUIRE(k < program.commands.size());
+  const std::size_t extra = record.size() - program.commands.size();
+  CHECK(extra >= 6);
+  CHECK(std::equal(record.begin() + k + extra, record.end(), program.commands.begin() + k));
+  const std::vector<std::string> scripts(record.begin() + k, record.begin() + k + extra);
+  CHECK(std::find(scripts.begin(), scripts.end(), "G91") != scripts.end());
+  CHECK(std::any_of(scripts.begin(), scripts.end(), [](const std::string& c) { return c.rfind("G92 E", 0) == 0 || c == "M83"; }));
+}
+
+TEST_CASE("F31: cancel turns heaters off and parks", "[e2e][pause]") {
+  RigOptions o;
+  auto rig = start_rig(o);
+  REQUIRE(rig);
+  const GcodeCommands program = make_program(3000);
+  AckLog log;
+  auto* host = (*rig)->host.get();
+  log.on_ack = [&](std::size_t i) {
+    if (i == 500) host->cancel();
+  };
+  JobResult r = host->stream(job_of(program), log);
+  REQUIRE(r.state == JobState::Cancelled);
+  CHECK(r.error->code == core::ErrorCode::Cancelled);
+  CHECK(host->state() == SessionState::Operational);
+  const auto record = job_commands((*rig)->sim->record());
+  REQUIRE(record.size() > r.next_index);
+  CHECK(std::equal(record.begin(), record.begin() + r.next_index, program.commands.begin()));
+  const std::vector<std::string> tail(record.begin() + r.next_index, record.end());
+  CHECK(std::find(tail.begin(), tail.end(), "M104 S0") != tail.end());
+  CHECK(std::find(tail.begin(), tail.end(), "M140 S0") != tail.end());
+  CHECK(tail.back() == "M84");
+  const auto st = (*rig)->sim->status();
+  CHECK(st.hotend_target_c == 0);
+  CHECK(st.bed_target_c == 0);
+}
+
+TEST_CASE("F35 soak: 200,000 lines with mixed faults, zero lost, duplicated or reordered", "[e2e][soak][slow]") {
+  RigOptions o;
+  o.faults = "corrupt=0.00002,drop_line=0.0003,lost_ok=0.0003,resend=0.0002,wait=0.0005,glue=0.0005,noise=0.0005,"
+             "rx_overflow=0.000005,stall@50000:1,stall@150000:1";
+  o.comm_timeout_s = 1;
+  auto r = print_exactly(o, 200000);
+  CHECK(r.stats.resends_requested > 50);
+  WARN(fmt::format("soak: {} lines sent, {} resends ({} collapsed), {} timeouts, {:.1f} s", r.stats.lines_sent,
+                   r.stats.resends_requested, r.stats.resends_ignored, r.stats.timeouts, r.elapsed_s));
+}
