@@ -18,9 +18,10 @@ find_package(CGAL REQUIRED)
 # loading file IO needs; we never read .vdb files, so the library is imported directly.
 find_path(OPENVDB_INCLUDE_DIR openvdb/openvdb.h REQUIRED)
 find_library(OPENVDB_LIBRARY openvdb REQUIRED)
+find_package(Imath REQUIRED)
 add_library(OpenVDB::openvdb INTERFACE IMPORTED)
 target_include_directories(OpenVDB::openvdb INTERFACE ${OPENVDB_INCLUDE_DIR})
-target_link_libraries(OpenVDB::openvdb INTERFACE ${OPENVDB_LIBRARY} TBB::tbb)
+target_link_libraries(OpenVDB::openvdb INTERFACE ${OPENVDB_LIBRARY} Imath::Imath TBB::tbb)
 
 # TetGen (libtet1.5-dev) has no CMake or pkg-config file.
 find_path(TETGEN_INCLUDE_DIR tetgen.h REQUIRED)

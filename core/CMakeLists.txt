@@ -7,10 +7,16 @@ add_library(moldcell_core
   src/profiles.cpp
   src/mesh.cpp
   src/mesh_io.cpp
+  src/topology.cpp
+  src/validate.cpp
+  # CGAL and OpenVDB translation units (about a minute each to compile)
+  src/self_intersections.cpp
+  src/repair.cpp
+  src/voxel_remesh.cpp
 )
 add_library(moldcell::core ALIAS moldcell_core)
 target_include_directories(moldcell_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include PRIVATE src)
 target_link_libraries(moldcell_core
   PUBLIC tl::expected nlohmann_json::nlohmann_json spdlog::spdlog fmt::fmt
-  PRIVATE ZLIB::ZLIB
+  PRIVATE ZLIB::ZLIB CGAL::CGAL TBB::tbb OpenVDB::openvdb
 )

@@ -9,7 +9,9 @@ target_compile_definitions(moldcell_test_main PUBLIC
   MOLDCELL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   MOLDCELL_BINARY="$<TARGET_FILE:moldcell>")
 
-foreach(module core planner fabrication devices sim e2e)
+set(MOLDCELL_TEST_MODULES "core;planner;fabrication;devices;sim;e2e" CACHE STRING
+  "Test folders to build (all by default; narrow it to iterate on one module)")
+foreach(module ${MOLDCELL_TEST_MODULES})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

@@ -1,0 +1,60 @@
+#pragma once
+// Mesh repair: weld, drop degenerate and duplicate faces, fix orientation (outward), stitch and
+// fill small holes, fill sealed internal voids, try to remove self-intersections locally, and
+// fall back to a voxel remesh (OpenVDB level set) when the result still is not a valid solid.
+
+#include <string>
+#include <vector>
+
+#include <moldcell/core/config.hpp>
+#include <moldcell/core/error.hpp>
+#include <moldcell/core/mesh.hpp>
+#include <moldcell/core/progress.hpp>
+#include <moldcell/core/validate.hpp>
+
+namespace moldcell::core {
+
+struct RepairParams {
+  /// Merge vertices closer than this fraction of the bbox diagonal; 0 merges only identical
+  /// coordinates. Range 0..0.01, default 0.
+  double weld_tolerance_rel = 0;
+  /// Holes with at most this many edges (range 3..100000, default 200) whose flat patch would
+  /// cover at most max_hole_area_rel of the surface (range 0..1, default 0.2) are filled; larger
+  /// ones make the mesh unrepairable (it is a sheet, not a solid).
+  int max_hole_edges = 200;
+  double max_hole_area_rel = 0.2;
+  /// Fill sealed internal voids (inward-facing shells inside another shell): the cast comes out
+  /// solid there anyway. Default true.
+  bool fill_internal_voids = true;
+  /// Allow the voxel fallback for inputs that stay non-manifold or self-intersecting. Default true.
+  bool voxel_fallback = true;
+  /// Voxel size of the fallback as a fraction of the bbox diagonal. Range 1e-4..0.05, default 0.002
+  /// (0.26 mm on a 100 mm part: well under a 0.4 mm nozzle).
+  double voxel_size_rel = 0.002;
+};
+void describe(RepairParams& p, FieldVisitor& v);
+
+struct RepairResult {
+  Mesh mesh;
+  std::vector<std::string> actions;  ///< what was changed, one sentence each
+  MeshReport before;
+  MeshReport after;
+  bool voxel_remeshed = false;
+  double voxel_size_mm = 0;       ///< when voxel_remeshed
+  double voxel_volume_mm3 = 0;    ///< the level set's own volume estimate, when voxel_remeshed
+};
+
+/// Repairs `mesh`. Errors: Unrepairable (with the reason), Cancelled, Internal. `progress` may be null.
+Result<RepairResult> repair(const Mesh& mesh, const RepairParams& params = {}, Progress* progress = nullptr);
+
+struct VoxelRemeshResult {
+  Mesh mesh;
+  double voxel_size_mm = 0;
+  double level_set_volume_mm3 = 0;
+};
+
+/// Voxel remesh through an OpenVDB narrow-band level set (union of all shells, self-intersections
+/// resolved). Errors: InvalidArgument (voxel size), Internal (OpenVDB), Cancelled.
+Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, Progress* progress = nullptr);
+
+}  // namespace moldcell::core

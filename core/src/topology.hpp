@@ -1,0 +1,64 @@
+#pragma once
+// Edge tables and connectivity of a triangle soup, shared by validation and repair (private to core).
+
+#include <cstdint>
+#include <vector>
+
+#include <moldcell/core/mesh.hpp>
+
+namespace moldcell::core::detail {
+
+struct Edge {
+  std::uint32_t a = 0, b = 0;  ///< a < b
+  std::uint32_t faces = 0;     ///< number of faces using the edge
+  bool opposite = false;       ///< two faces, using it in opposite directions
+  std::uint32_t first = 0;     ///< first half-edge record in EdgeTable::half_edges
+};
+
+struct HalfEdge {
+  std::uint32_t face = 0;
+  bool forward = false;  ///< the face walks a → b
+};
+
+struct EdgeTable {
+  std::vector<Edge> edges;           ///< sorted by (a, b)
+  std::vector<HalfEdge> half_edges;  ///< grouped by edge, edges[i].faces records from edges[i].first
+};
+
+/// Undirected edges of the non-skipped faces with their face counts.
+EdgeTable build_edge_table(const Mesh& mesh, const std::vector<bool>& skip_face);
+/// Faces whose sorted vertex triple equals an earlier face's.
+std::size_t count_duplicate_faces(const Mesh& mesh);
+/// Vertices whose incident faces form more than one edge-connected fan.
+std::size_t count_nonmanifold_vertices(const Mesh& mesh, const std::vector<bool>& skip_face, const EdgeTable& edges);
+/// Boundary loops (vertex sequences) formed by the edges with a single face.
+std::vector<std::vector<std::uint32_t>> boundary_loops(const EdgeTable& edges);
+/// Component id per face, faces connected when they share an edge (faces in no edge get their own id).
+std::vector<std::uint32_t> face_components(std::size_t face_count, const EdgeTable& edges);
+
+/// Area of the flat patch spanning a closed polygon: |Σ p_i × p_i+1| / 2 (mm²).
+double loop_vector_area(const std::vector<Vec3>& loop);
+
+/// Union–find with path halving.
+class DisjointSets {
+ public:
+  explicit DisjointSets(std::size_t n) : parent_(n) {
+    for (std::size_t i = 0; i < n; ++i) parent_[i] = static_cast<std::uint32_t>(i);
+  }
+  std::uint32_t find(std::uint32_t x) {
+    while (parent_[x] != x) x = parent_[x] = parent_[parent_[x]];
+    return x;
+  }
+  bool unite(std::uint32_t a, std::uint32_t b) {
+    a = find(a);
+    b = find(b);
+    if (a == b) return false;
+    parent_[std::max(a, b)] = std::min(a, b);
+    return true;
+  }
+
+ private:
+  std::vector<std::uint32_t> parent_;
+};
+
+}  // namespace moldcell::core::detail
