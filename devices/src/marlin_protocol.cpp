@@ -119,10 +119,25 @@ std::vector<std::string> split_glued(std::string_view line) {
     for (auto& part : split_glued(line.substr(2))) out.push_back(std::move(part));
     return out;
   }
-  // A file message with the ok glued to its end: "File deleted:x.gcook".
-  if (line.size() > 2 && (starts_with(line, "File ") || starts_with(line, "Done ")) &&
-      line.substr(line.size() - 2) == "ok" && line[line.size() - 3] != ' ')
-    return {std::string(line.substr(0, line.size() - 2)), "ok"};
+  // An ok (plain or ADVANCED_OK) glued to the end of the previous output line:
+  // "File deleted:x.gcook", " T:205.0 /205.0 B:60.0 /60.0 @:64 B@:64ok N12 P0 B3". A word that
+  // merely ends in "ok" ("SD card ok", "look") is left alone: the character before the ok must
+  // not be a blank or a letter, except in the file messages where Marlin is known to glue.
+  if (!starts_with(line, "ok")) {
+    std::size_t ok_at = std::string_view::npos;
+    if (line.size() > 2 && line.substr(line.size() - 2) == "ok") {
+      ok_at = line.size() - 2;
+    } else if (auto pos = line.rfind("ok N"); pos != std::string_view::npos && pos > 0) {
+      const Response tail = parse_response(line.substr(pos));
+      if (tail.ok_line && tail.buffer_free) ok_at = pos;
+    }
+    if (ok_at != std::string_view::npos && ok_at > 0) {
+      const char before = line[ok_at - 1];
+      const bool file_message = starts_with(line, "File ") || starts_with(line, "Done ");
+      if (before != ' ' && (file_message || !std::isalpha(static_cast<unsigned char>(before))))
+        return {std::string(line.substr(0, ok_at)), std::string(line.substr(ok_at))};
+    }
+  }
   return {std::string(line)};
 }
 
@@ -436,15 +451,6 @@ void HostProtocol::handle_ok(const Response& r, double now_s) {
 }
 
 void HostProtocol::handle_resend(std::uint64_t r, double now_s) {
-  if (have_last_resend_ && r == last_resend_) {
-    if (++same_resend_count_ >= params_.max_consecutive_resends) {
-      fail(core::ErrorCode::Device,
-           fmt::format("communication stuck: the printer asked for line {} {} times in a row", r, same_resend_count_));
-      return;
-    }
-  } else {
-    same_resend_count_ = 1;
-  }
   if (r >= next_line_) {
     // Never sent (the printer saw N-1 twice, or a leftover right after a reset): nothing to do.
     ++stats_.resends_ignored;
@@ -458,6 +464,16 @@ void HostProtocol::handle_resend(std::uint64_t r, double now_s) {
       ++stats_.resends_ignored;
       return;
     }
+  }
+  // Only requests acted upon count towards "stuck": collapsed echoes and repeats do not.
+  if (have_last_resend_ && r == last_resend_) {
+    if (++same_resend_count_ >= params_.max_consecutive_resends) {
+      fail(core::ErrorCode::Device,
+           fmt::format("communication stuck: the printer asked for line {} {} times in a row", r, same_resend_count_));
+      return;
+    }
+  } else {
+    same_resend_count_ = 1;
   }
   if (r < history_base_) {
     if (printing_) {

@@ -113,6 +113,9 @@ TEST_CASE("line hygiene: NULs, CR, Latin-1, glued oks (F26)", "[devices][parse]"
   CHECK(split_glued("File deleted:x.gcook") == std::vector<std::string>{"File deleted:x.gco", "ok"});
   CHECK(split_glued("okecho:busy: processing") == std::vector<std::string>{"ok", "echo:busy: processing"});
   CHECK(split_glued("echo:SD card ok") == std::vector<std::string>{"echo:SD card ok"});
+  CHECK(split_glued("echo:look") == std::vector<std::string>{"echo:look"});
+  CHECK(split_glued("T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0ok") == std::vector<std::string>{"T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0", "ok"});
+  CHECK(split_glued("T:20.0 /0.0 B@:0ok N12 P0 B3") == std::vector<std::string>{"T:20.0 /0.0 B@:0", "ok N12 P0 B3"});
   CHECK(split_glued("ok N12 P1 B3") == std::vector<std::string>{"ok N12 P1 B3"});
 }
 

@@ -120,7 +120,8 @@ TEST_CASE("F2 F3: lost lines, with lines in flight, rewind once per loss", "[e2e
   o.faults = "drop_line=0.005";
   auto r = print_exactly(o);
   CHECK(r.stats.resends_requested > 0);
-  o.advanced_ok = false;
+  o.advanced_ok = false;  // each loss costs an ok timeout here (nothing follows the lost line)
+  o.faults = "drop_line=0.002";
   print_exactly(o);
 }
 
@@ -321,7 +322,7 @@ TEST_CASE("F30: M112 goes out at once, with and without the emergency parser", "
     o.time_scale = 5;  // moves take real time: the queue is full when M112 goes out
     auto rig = start_rig(o);
     REQUIRE(rig);
-    const GcodeCommands program = make_program(3000);
+    const GcodeCommands program = make_program(3000, false);
     AckLog log;
     auto* host = (*rig)->host.get();
     log.on_ack = [&](std::size_t i) {
