@@ -9,6 +9,7 @@
 #include <moldcell/core/mesh_io.hpp>
 #include <moldcell/core/repair.hpp>
 #include <moldcell/planner/plan.hpp>
+#include <moldcell/planner/plan_output.hpp>
 
 #include "common.hpp"
 
@@ -51,6 +52,9 @@ int run_plan(const PlanOptions& opt) {
   json["model"] = opt.input;
   json["repaired"] = opt.repair;
   if (auto w = core::write_json_file(json, dir / "plan.json"); !w) return report(w.error());
+  if (auto w = planner::write_cut_layout_ply(dir / "cut_layout.ply", layout->membranes); !w) return report(w.error());
+  if (auto w = planner::write_volume_vtu(dir / "volume.vtu", layout->volume.volume, layout->labels, &layout->cuts); !w)
+    return report(w.error());
 
   const auto& q = layout->quality;
   const auto& d = layout->directions;
@@ -63,13 +67,15 @@ int run_plan(const PlanOptions& opt) {
   std::cout << fmt::format("membranes     {} parting + {} additional edges, {} patches, area {:.2f} x object\n",
                            layout->parting_edges, layout->additional_edges, q.membrane_patches,
                            q.membrane_area_ratio);
-  std::cout << fmt::format("pieces        {} ({} with handles, {} off the shell): {}\n", q.topology.pieces.size(),
+  std::cout << fmt::format("pieces        {} + {} crumbs ({} with handles, {} off the shell): {}\n",
+                           q.topology.pieces.size() - q.topology.crumbs, q.topology.crumbs,
                            q.topology.pieces_with_handles, q.topology.pieces_off_shell,
                            q.topology.all_balls() ? "every piece is a topological ball" : "NOT demoldable");
   std::cout << fmt::format("angle at M    median {:.1f} deg", q.median_angle_deg);
   if (q.median_angle_unweighted_deg >= 0)
     std::cout << fmt::format(" (unweighted paths: {:.1f} deg)", q.median_angle_unweighted_deg);
-  std::cout << fmt::format("\ntime          {:.1f} s\noutputs       {}\n", total, (dir / "plan.json").string());
+  std::cout << fmt::format("\ntime          {:.1f} s\noutputs       {} (cut_layout.ply, volume.vtu, plan.json)\n",
+                           total, dir.string());
   return Ok;
 }
 

@@ -129,6 +129,10 @@ CutComplex cut_complex(const TetVolume& volume, const std::vector<std::array<std
   for (int i = 0; i < np; ++i) rank[order[i]] = i;
   for (int i = 0; i < np; ++i) {
     out.topology.pieces.push_back(tops[order[i]]);
+    if (tops[order[i]].tets == 0) {
+      ++out.topology.crumbs;
+      continue;
+    }
     if (tops[order[i]].b1 > 0) ++out.topology.pieces_with_handles;
     if (!tops[order[i]].touches_hull) ++out.topology.pieces_off_shell;
   }

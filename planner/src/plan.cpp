@@ -304,6 +304,7 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
                   {"piece_count", q.topology.pieces.size()},
                   {"pieces_with_handles", q.topology.pieces_with_handles},
                   {"pieces_off_shell", q.topology.pieces_off_shell},
+                  {"crumbs", q.topology.crumbs},
                   {"all_pieces_balls", q.topology.all_balls()},
                   {"median_membrane_angle_deg", q.median_angle_deg},
                   {"median_membrane_angle_unweighted_deg",

@@ -16,10 +16,10 @@ inline core::Mesh load_model(const std::string& relative) {
   return std::move(r->mesh);
 }
 
-/// About 3× the default edge length and large tets away from M: seconds per model.
+/// About 5× the default edge length and large tets away from M: seconds per model.
 inline PlanParams coarse_params() {
   PlanParams p;
-  p.analysis.target_edge_rel = 0.02;
+  p.analysis.target_edge_rel = 0.03;
   p.volume.max_volume_factor = 100;
   p.directions.direction_samples = 64;
   p.directions.visibility_samples = 3000;

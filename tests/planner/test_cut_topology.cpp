@@ -2,6 +2,9 @@
 
 #include <catch2/catch.hpp>
 
+#include <map>
+
+#include <moldcell/planner/analysis_surface.hpp>
 #include <moldcell/planner/mold_volume.hpp>
 
 #include "cut_topology_impl.hpp"
@@ -19,18 +22,25 @@ struct Volume {
   std::vector<std::array<std::uint32_t, 6>> tet_edges;
 };
 
-Volume coarse_volume(const std::string& model) {
+// Built once per model (TetGen is the slow part): a coarse analysis surface and big tets.
+const Volume& coarse_volume(const std::string& model) {
+  static std::map<std::string, Volume> cache;
+  if (auto it = cache.find(model); it != cache.end()) return it->second;
   const auto mesh = testing::load_model(model);
   core::NullProgress none;
+  AnalysisSurfaceParams coarse;
+  coarse.target_edge_rel = 0.03;
+  auto surface = analysis_surface(mesh, coarse, none);
+  REQUIRE(surface.has_value());
   MoldVolumeParams params;
   params.max_volume_factor = 200;
-  auto mold = build_mold_volume(mesh, 0.02 * core::bounding_box(mesh).diagonal(), params, none);
+  auto mold = build_mold_volume(surface->mesh, surface->target_edge_mm, params, none);
   REQUIRE(mold.has_value());
   REQUIRE(check_invariants(mold->volume).empty());
   Volume v{std::move(*mold), {}, {}};
   v.graph = build_edge_graph(v.mold.volume.points.size(), v.mold.volume.tets);
   v.tet_edges = tet_edge_ids(v.graph, v.mold.volume.tets);
-  return v;
+  return cache.emplace(model, std::move(v)).first->second;
 }
 
 CutComplex topology(const Volume& v, const std::vector<std::uint8_t>& cut) {
@@ -50,7 +60,7 @@ std::vector<std::uint8_t> plane_cut(const Volume& v, double z0) {
 }  // namespace
 
 TEST_CASE("the uncut mold volume around a torus has one handle and one void", "[planner][topology]") {
-  const auto v = coarse_volume("procedural/torus.stl");
+  const auto& v = coarse_volume("procedural/torus.stl");
   const auto c = topology(v, std::vector<std::uint8_t>(v.graph.edges.size(), 0));
   REQUIRE(c.topology.pieces.size() == 1);
   CHECK(c.topology.pieces[0].b1 == 1);
@@ -60,7 +70,7 @@ TEST_CASE("the uncut mold volume around a torus has one handle and one void", "[
 }
 
 TEST_CASE("cutting the torus volume along its equator plane leaves two balls", "[planner][topology]") {
-  const auto v = coarse_volume("procedural/torus.stl");
+  const auto& v = coarse_volume("procedural/torus.stl");
   const auto mesh = testing::load_model("procedural/torus.stl");
   const auto c = topology(v, plane_cut(v, core::bounding_box(mesh).center().z));
   REQUIRE(c.topology.pieces.size() == 2);
@@ -78,7 +88,7 @@ TEST_CASE("cutting the torus volume along its equator plane leaves two balls", "
 }
 
 TEST_CASE("two linked tori: two handles uncut, one per half after a plane cut", "[planner][topology]") {
-  const auto v = coarse_volume("procedural/linked_tori_hopf.stl");
+  const auto& v = coarse_volume("procedural/linked_tori_hopf.stl");
   CHECK(v.mold.object_shells == 2);
   const auto uncut = topology(v, std::vector<std::uint8_t>(v.graph.edges.size(), 0));
   REQUIRE(uncut.topology.pieces.size() == 1);
@@ -94,7 +104,7 @@ TEST_CASE("two linked tori: two handles uncut, one per half after a plane cut", 
 }
 
 TEST_CASE("a piece cut off from the hull is reported as floating", "[planner][topology]") {
-  const auto v = coarse_volume("procedural/torus.stl");
+  const auto& v = coarse_volume("procedural/torus.stl");
   // Cut every edge touching the hull: the whole volume is one piece that no longer reaches ∂H,
   // and each hull point becomes a piece of its own... except that hull points stay joined along
   // hull edges, so the hull shell is one more piece.

@@ -30,6 +30,9 @@ struct CutTopology {
   /// Every piece is connected by construction; these summarise the pass criterion.
   int pieces_with_handles = 0;        ///< b1 > 0
   int pieces_off_shell = 0;           ///< no contact with ∂H (floating silicone)
+  /// Pieces without a single whole tet: points whose every edge is cut, a crumb of less than
+  /// one tet of silicone wrapped in membranes. Listed in `pieces` but not in the counts above.
+  int crumbs = 0;
   bool all_balls() const { return pieces_with_handles == 0 && pieces_off_shell == 0; }
 };
 
