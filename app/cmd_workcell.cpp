@@ -131,7 +131,8 @@ nlohmann::json job_json(const devices::JournalJob& j) {
 void print_report(const devices::WorkcellReport& r, bool json) {
   if (json) {
     nlohmann::json out{{"jobs", nlohmann::json::array()}, {"events", nlohmann::json::array()},
-                       {"done", r.done}, {"failed", r.failed}, {"cancelled", r.cancelled}, {"queued", r.queued}};
+                       {"done", r.done}, {"failed", r.failed}, {"cancelled", r.cancelled}, {"queued", r.queued},
+                       {"interrupted", r.interrupted}};
     for (const auto& j : r.jobs) out["jobs"].push_back(job_json(j));
     for (const auto& e : r.events)
       out["events"].push_back({{"time", e.time_unix_s}, {"job", e.job}, {"printer", e.printer}, {"kind", e.kind},
@@ -150,7 +151,10 @@ void print_report(const devices::WorkcellReport& r, bool json) {
   }
   for (const auto& e : r.events)
     std::cout << fmt::format("  event {} {} {}: {}\n", e.kind, e.job, e.printer.empty() ? "-" : e.printer, e.detail);
-  std::cout << fmt::format("{} done, {} failed, {} cancelled, {} waiting\n", r.done, r.failed, r.cancelled, r.queued);
+  std::cout << fmt::format("{} done, {} failed, {} cancelled, {} waiting", r.done, r.failed, r.cancelled, r.queued);
+  if (r.interrupted)
+    std::cout << fmt::format(", {} interrupted (resumed or cancelled by the next `workcell run`)", r.interrupted);
+  std::cout << '\n';
 }
 
 int run_workcell(const WorkcellOptions& o) {
@@ -183,8 +187,8 @@ int run_workcell(const WorkcellOptions& o) {
                              result->journal.reservations, result->journal.commit_s);
   if (interrupt.cancelled()) return Interrupted;
   if (result->failed > 0) return DeviceFailure;
-  if (result->queued > 0) {
-    std::cerr << "moldcell: " << result->queued
+  if (result->queued + result->interrupted > 0) {
+    std::cerr << "moldcell: " << result->queued + result->interrupted
               << " job(s) still waiting: no working printer that fits them is free (see workcell status)\n";
     return DeviceFailure;
   }

@@ -404,8 +404,8 @@ WorkcellReport make_report(const std::vector<JournalJob>& rows) {
       case JournalJobState::Done: ++report.done; break;
       case JournalJobState::Failed: ++report.failed; break;
       case JournalJobState::Cancelled: ++report.cancelled; break;
-      case JournalJobState::Queued:
-      case JournalJobState::Printing: ++report.queued; break;
+      case JournalJobState::Queued: ++report.queued; break;
+      case JournalJobState::Printing: ++report.interrupted; break;
     }
   }
   return report;

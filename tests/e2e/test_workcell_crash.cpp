@@ -117,97 +117,133 @@ Record read_record(const std::filesystem::path& p) {
 
 }  // namespace
 
+// A workcell of simulated printers that run apart (`moldcell workcell sim`), all printing copies
+// of one generated job.
+struct Cell {
+  std::filesystem::path dir, file, journal;
+  std::vector<std::string> names;
+  devices::GcodeCommands program;
+  std::map<std::string, pid_t> sims;
+
+  Cell(const std::filesystem::path& d, std::vector<std::string> printer_names, bool reset_on_open, int moves)
+      : dir(d), file(d / "cell.json"), journal(d / "cell.json.journal.sqlite"), names(std::move(printer_names)) {
+    const std::string gcode = make_job(moves);
+    std::ofstream(d / "part.gcode") << gcode;
+    program = devices::parse_gcode_commands(gcode);
+    std::ofstream(d / "printer.json") << R"({"name": "Sim 200", "bed_x_mm": 200, "bed_y_mm": 200, "max_z_mm": 200,
+      "baud": 250000, "rx_buffer_bytes": 256, "command_buffer_lines": 8})";
+    nlohmann::json cell{{"name", "crash"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
+    for (const auto& n : names)
+      cell["printers"].push_back(
+          {{"name", n},
+           {"port", (d / (n + ".tty")).string()},
+           {"profile", "printer.json"},
+           {"material", "PLA"},
+           // reset_on_open false: a native-USB board; true: an AVR/CH340 board that reboots on open.
+           {"sim", {{"time_scale", 500}, {"dialect", {{"reset_on_open", reset_on_open}}}}}});
+    cell["jobs"].push_back({{"name", "part"}, {"gcode", "part.gcode"}, {"copies", names.size()}});
+    std::ofstream(file) << cell.dump(2);
+  }
+
+  void start_sims() {
+    for (const auto& n : names)
+      sims[n] = spawn({"workcell", "sim", file.string(), n, "--record", (dir / (n + ".jsonl")).string()},
+                      dir / (n + ".log"));
+    for (const auto& n : names) {
+      for (int i = 0; i < 500 && !std::filesystem::exists(dir / (n + ".tty")); ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      REQUIRE(std::filesystem::exists(dir / (n + ".tty")));
+    }
+  }
+
+  // Runs a controller and kills it with SIGKILL once every job is past a quarter.
+  void run_and_kill() {
+    const pid_t controller = spawn({"workcell", "run", file.string()}, dir / "run1.log");
+    bool mid_job = false;
+    for (int i = 0; i < 3000 && !mid_job; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      if (!std::filesystem::exists(journal)) continue;
+      auto status = devices::read_workcell_status(journal);
+      if (!status || status->jobs.size() != names.size()) continue;
+      mid_job = true;
+      for (const auto& j : status->jobs)
+        mid_job = mid_job && j.state == devices::JournalJobState::Printing && j.next_index > j.command_count / 4;
+    }
+    INFO(slurp(dir / "run1.log"));
+    REQUIRE(mid_job);
+    REQUIRE(kill(controller, SIGKILL) == 0);
+    REQUIRE(wait_exit(controller, 10) == 128 + SIGKILL);
+  }
+
+  // The journal's job rows by printer.
+  std::map<std::string, devices::JournalJob> jobs_by_printer(std::size_t events = 20) const {
+    auto status = devices::read_workcell_status(journal, events);
+    REQUIRE(status);
+    std::map<std::string, devices::JournalJob> out;
+    for (const auto& j : status->jobs) out[j.printer] = j;
+    return out;
+  }
+
+  std::map<std::string, std::string> events_of_kind(const std::string& kind) const {
+    auto status = devices::read_workcell_status(journal, 100);
+    REQUIRE(status);
+    std::map<std::string, std::string> out;  // job -> detail
+    for (const auto& e : status->events)
+      if (e.kind == kind) out[e.job] = e.detail;
+    return out;
+  }
+
+  void stop_sims() {
+    for (auto& [n, pid] : sims) {
+      kill(pid, SIGTERM);
+      CHECK(wait_exit(pid, 30) == 0);
+    }
+    sims.clear();
+  }
+  ~Cell() {
+    for (auto& [n, pid] : sims) {
+      kill(pid, SIGKILL);
+      waitpid(pid, nullptr, 0);
+    }
+  }
+};
+
 TEST_CASE("SIGKILL of the workcell controller mid-job: the journal brackets each printer and the restart "
           "resumes exactly once",
           "[e2e][workcell][slow]") {
   test::TempDir dir("moldcell-cell");
-  const auto& d = dir.path;
-  const std::string gcode = make_job(4000);
-  std::ofstream(d / "part.gcode") << gcode;
-  const auto program = devices::parse_gcode_commands(gcode);
-  for (const auto& c : program.commands) REQUIRE(!host_command(c));  // the record filter is exact
+  Cell cell(dir.path, {"s1", "s2", "s3"}, /*reset_on_open=*/false, 4000);
+  for (const auto& c : cell.program.commands) REQUIRE(!host_command(c));  // the record filter is exact
+  cell.start_sims();
+  cell.run_and_kill();
 
-  std::ofstream(d / "printer.json") << R"({"name": "Sim 200", "bed_x_mm": 200, "bed_y_mm": 200, "max_z_mm": 200,
-    "baud": 250000, "rx_buffer_bytes": 256, "command_buffer_lines": 8})";
-  nlohmann::json cell{{"name", "crash"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
-  const std::vector<std::string> names{"s1", "s2", "s3"};
-  for (const auto& n : names)
-    cell["printers"].push_back({{"name", n},
-                                {"port", (d / (n + ".tty")).string()},
-                                {"profile", "printer.json"},
-                                {"material", "PLA"},
-                                // A native-USB board: opening the port does not reset it.
-                                {"sim", {{"time_scale", 500}, {"dialect", {{"reset_on_open", false}}}}}});
-  cell["jobs"].push_back({{"name", "part"}, {"gcode", "part.gcode"}, {"copies", 3}});
-  const auto cell_file = d / "cell.json";
-  std::ofstream(cell_file) << cell.dump(2);
-  const auto journal_path = std::filesystem::path(cell_file.string() + ".journal.sqlite");
-
-  std::map<std::string, pid_t> sims;
-  for (const auto& n : names)
-    sims[n] = spawn({"workcell", "sim", cell_file.string(), n, "--record", (d / (n + ".jsonl")).string()},
-                    d / (n + ".log"));
-  for (const auto& n : names) {
-    for (int i = 0; i < 500 && !std::filesystem::exists(d / (n + ".tty")); ++i)
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    REQUIRE(std::filesystem::exists(d / (n + ".tty")));
-  }
-
-  // First controller: killed once every printer is well into its job.
-  const pid_t first = spawn({"workcell", "run", cell_file.string()}, d / "run1.log");
-  bool mid_job = false;
-  for (int i = 0; i < 3000 && !mid_job; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    if (!std::filesystem::exists(journal_path)) continue;
-    auto status = devices::read_workcell_status(journal_path);
-    if (!status || status->jobs.size() != 3) continue;
-    mid_job = true;
-    for (const auto& j : status->jobs)
-      mid_job = mid_job && j.state == devices::JournalJobState::Printing && j.next_index > j.command_count / 4;
-  }
-  INFO(slurp(d / "run1.log"));
-  REQUIRE(mid_job);
-  REQUIRE(kill(first, SIGKILL) == 0);
-  REQUIRE(wait_exit(first, 10) == 128 + SIGKILL);
-
-  auto after_kill = devices::read_workcell_status(journal_path);
-  REQUIRE(after_kill);
-  std::map<std::string, devices::JournalJob> by_printer;
-  for (const auto& j : after_kill->jobs) {
+  const auto by_printer = cell.jobs_by_printer();
+  REQUIRE(by_printer.size() == 3);
+  for (const auto& [printer, j] : by_printer) {
     CHECK(j.state == devices::JournalJobState::Printing);
     CHECK(j.next_index < j.command_count);
     CHECK(j.sent_limit >= j.next_index);
-    by_printer[j.printer] = j;
   }
-  REQUIRE(by_printer.size() == 3);
   // `workcell status` reports the same journal to a user.
-  const pid_t status_cmd = spawn({"workcell", "status", cell_file.string()}, d / "status.log");
+  const pid_t status_cmd = spawn({"workcell", "status", cell.file.string()}, dir.path / "status.log");
   CHECK(wait_exit(status_cmd, 30) == 0);
-  CHECK(slurp(d / "status.log").find("interrupted: last acknowledged command") != std::string::npos);
+  CHECK(slurp(dir.path / "status.log").find("interrupted: last acknowledged command") != std::string::npos);
 
   // Second controller: recovers and finishes.
-  const pid_t second = spawn({"workcell", "run", cell_file.string()}, d / "run2.log");
+  const pid_t second = spawn({"workcell", "run", cell.file.string()}, dir.path / "run2.log");
   const int rc = wait_exit(second, 240);
-  INFO(slurp(d / "run2.log"));
+  INFO(slurp(dir.path / "run2.log"));
   REQUIRE(rc == 0);
-  auto final_status = devices::read_workcell_status(journal_path, 100);
-  REQUIRE(final_status);
-  std::map<std::string, std::string> recovered;  // job -> detail
-  for (const auto& e : final_status->events)
-    if (e.kind == "recovered") recovered[e.job] = e.detail;
-  for (const auto& j : final_status->jobs) {
+  for (const auto& [printer, j] : cell.jobs_by_printer()) {
     CHECK(j.state == devices::JournalJobState::Done);
     CHECK(j.next_index == j.command_count);
     CHECK(j.attempts == 2);
   }
-
-  for (auto& [n, pid] : sims) {
-    kill(pid, SIGTERM);
-    CHECK(wait_exit(pid, 30) == 0);
-  }
-  for (const auto& n : names) {
+  auto recovered = cell.events_of_kind("recovered");
+  cell.stop_sims();
+  for (const auto& n : cell.names) {
     INFO("printer " << n);
-    const Record rec = read_record(d / (n + ".jsonl"));
+    const Record rec = read_record(dir.path / (n + ".jsonl"));
     const auto& journalled = by_printer.at(n);
     // After the kill, the journal brackets what the printer holds.
     CHECK(journalled.next_index <= rec.before_restart);
@@ -217,7 +253,39 @@ TEST_CASE("SIGKILL of the workcell controller mid-job: the journal brackets each
     CHECK(recovered[journalled.name].find(fmt::format("holds commands [0, {})", rec.before_restart)) !=
           std::string::npos);
     // Every command exactly once, in order.
-    CHECK(rec.job.size() == program.commands.size());
-    CHECK(rec.job == program.commands);
+    CHECK(rec.job.size() == cell.program.commands.size());
+    CHECK(rec.job == cell.program.commands);
   }
+}
+
+TEST_CASE("a printer that reboots when its port opens is cancelled safely after a controller crash, never "
+          "resumed blind",
+          "[e2e][workcell][slow]") {
+  test::TempDir dir("moldcell-cell");
+  Cell cell(dir.path, {"avr"}, /*reset_on_open=*/true, 3000);
+  cell.start_sims();
+  cell.run_and_kill();
+  const auto before = cell.jobs_by_printer().at("avr");
+  REQUIRE(before.state == devices::JournalJobState::Printing);
+
+  const pid_t second = spawn({"workcell", "run", cell.file.string()}, dir.path / "run2.log");
+  const int rc = wait_exit(second, 120);
+  INFO(slurp(dir.path / "run2.log"));
+  CHECK(rc == 0);  // nothing failed: the job was cancelled by policy
+  const auto after = cell.jobs_by_printer().at("avr");
+  CHECK(after.state == devices::JournalJobState::Cancelled);
+  CHECK(after.message.find("rebooted") != std::string::npos);
+  CHECK(after.attempts == 1);  // not streamed again
+  cell.stop_sims();
+
+  // The record: job commands [0, k) from the first controller only, then the safe stop.
+  const Record rec = read_record(dir.path / "avr.jsonl");
+  CHECK(before.next_index <= rec.before_restart);
+  CHECK(rec.before_restart <= before.sent_limit);
+  REQUIRE(rec.job.size() >= rec.before_restart);
+  const std::vector<std::string> prefix(cell.program.commands.begin(),
+                                        cell.program.commands.begin() + static_cast<long>(rec.before_restart));
+  CHECK(std::vector<std::string>(rec.job.begin(), rec.job.begin() + static_cast<long>(rec.before_restart)) == prefix);
+  const std::vector<std::string> tail(rec.job.begin() + static_cast<long>(rec.before_restart), rec.job.end());
+  CHECK(tail == std::vector<std::string>{"M104 S0", "M140 S0", "M107", "M84"});
 }

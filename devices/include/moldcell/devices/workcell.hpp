@@ -203,6 +203,8 @@ struct PrinterSnapshot {
 struct WorkcellReport {
   std::vector<JournalJob> jobs;  ///< every job of the journal, in queue order
   std::size_t done = 0, failed = 0, cancelled = 0, queued = 0;
+  /// Jobs left streaming by a controller that died (state Printing while nobody runs the cell).
+  std::size_t interrupted = 0;
   /// The latest journal events, oldest first (read_workcell_status only).
   std::vector<JournalEvent> events;
   double elapsed_s = 0;
