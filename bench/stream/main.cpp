@@ -49,9 +49,10 @@ Run stream_once(int baud, bool advanced_ok, std::size_t lines, std::uint64_t see
   o.baud = baud;
   o.pace_baud = true;
   o.advanced_ok = advanced_ok;
-  o.time_scale = 1000;  // motion is not the bottleneck: the wire is
+  o.time_scale = 1e5;  // motion is not the bottleneck: the wire is
   o.comm_timeout_s = 5;
   o.busy_timeout_s = 3;
+  o.temperature_interval_s = 0;  // autoreports in simulated seconds would flood the paced wire at 1000x
   o.seed = seed;
   Run run;
   auto rig = e2e::start_rig(o);

@@ -32,7 +32,10 @@ devices::GcodeCommands make_program(std::size_t n, bool heat) {
       z += 0.2;
       p.commands.push_back(fmt::format("G1 Z{:.2f} F600", z));
     } else {
-      p.commands.push_back(fmt::format("G1 X{:.3f} Y{:.3f} E{:.5f}", x, y, 0.01 + 0.0001 * static_cast<double>(i % 97)));
+      if (heat)
+        p.commands.push_back(fmt::format("G1 X{:.3f} Y{:.3f} E{:.5f}", x, y, 0.01 + 0.0001 * static_cast<double>(i % 97)));
+      else  // cold: travel moves of the same length, no extrusion
+        p.commands.push_back(fmt::format("G1 X{:.3f} Y{:.3f} F{}", x, y, 3000 + 100 * (i % 60)));
     }
     ++i;
   }
@@ -88,7 +91,7 @@ core::Result<std::unique_ptr<Rig>> start_rig(const RigOptions& o) {
   hp.profile = sp.printer;
   hp.protocol.comm_timeout_s = o.comm_timeout_s;
   hp.protocol.busy_timeout_s = o.busy_timeout_s;
-  hp.protocol.temperature_interval_s = 0.5;
+  hp.protocol.temperature_interval_s = o.temperature_interval_s;
   hp.protocol.long_command_timeout_s = 30;
   hp.handshake_timeout_s = 10;
   hp.hello_interval_s = 0.5;

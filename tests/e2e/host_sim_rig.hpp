@@ -12,7 +12,7 @@
 
 namespace moldcell::e2e {
 
-/// `n` commands: heat up, home, then moves on a square spiral inside a 200 mm bed with
+/// `n` commands: heat up (when `heat`; else travel moves only, no extrusion), home, then moves on a square spiral inside a 200 mm bed with
 /// 25-30-byte payloads (the reference's realistic line length). No M105/M110/M115/M155/M113/M73,
 /// so the host's own commands can be filtered out of the record.
 devices::GcodeCommands make_program(std::size_t n, bool heat = true);
@@ -33,6 +33,9 @@ struct RigOptions {
   std::uint64_t seed = 7;
   int rx_buffer_bytes = 128;
   int command_buffer_lines = 4;
+  /// Host temperature interval (M155 S<n> autoreport, in the simulator's clock). At 1000x a
+  /// 1 s autoreport is a line per wall millisecond, which floods a paced link: 0 turns it off.
+  double temperature_interval_s = 0.5;
 };
 
 struct Rig {
