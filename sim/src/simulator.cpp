@@ -397,7 +397,8 @@ class SimulatedPrinter::Impl {
     bool hup = mp.hup;
     if (!mp.valid || mp.fd != master_) {
       if (!host_connected_ && now < next_open_check_) return;
-      next_open_check_ = now + kOpenPollWall;
+      // On a grid of absolute wall time, so that idle printers share their wake-ups.
+      next_open_check_ = (std::floor((now + t0_wall_) / kOpenPollWall) + 1) * kOpenPollWall - t0_wall_;
       pollfd pf{master_, POLLIN, 0};
       ::poll(&pf, 1, 0);
       hup = (pf.revents & POLLHUP) != 0;

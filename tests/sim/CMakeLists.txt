@@ -16,4 +16,6 @@ add_executable(sim_tests
   test_record.cpp
 )
 target_link_libraries(sim_tests PRIVATE moldcell_test_main moldcell::sim sim_test_support)
+# The CLI test runs `moldcell sim`.
+add_dependencies(sim_tests moldcell)
 catch_discover_tests(sim_tests)

@@ -3,11 +3,15 @@
 
 #include <catch2/catch.hpp>
 
+#include <csignal>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <set>
 #include <sstream>
+
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -185,4 +189,43 @@ TEST_CASE("simulated time agrees with the reference under other limits and relat
   INFO("simulated " << s.motion_time_s << " s, reference " << reference << " s");
   CHECK(s.motion_time_s == Approx(reference).epsilon(0.01));
   CHECK(s.dwell_time_s == Approx(0.1));
+}
+
+TEST_CASE("moldcell sim prints the pty path, serves it, and writes the record on SIGTERM", "[sim][cli][pty]") {
+  const auto record_path =
+      std::filesystem::temp_directory_path() / ("moldcell-sim-cli-" + std::to_string(::getpid()) + ".jsonl");
+  std::filesystem::remove(record_path);
+  int out[2];
+  REQUIRE(::pipe(out) == 0);
+  const pid_t pid = ::fork();
+  REQUIRE(pid >= 0);
+  if (pid == 0) {
+    ::dup2(out[1], 1);
+    ::close(out[0]);
+    ::execl(MOLDCELL_BINARY, MOLDCELL_BINARY, "sim", "--no-pace", "--time-scale", "1000", "--record",
+            record_path.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  ::close(out[1]);
+  std::string path;
+  char c;
+  while (::read(out[0], &c, 1) == 1 && c != '\n') path += c;
+  REQUIRE(starts_with(path, "/dev/pts/"));
+  {
+    PtyClient client(path);
+    REQUIRE(client.is_open());
+    REQUIRE(handshake(client));
+    client.send(1, "G92 E0");
+    REQUIRE(client.wait_for([](const std::string& l) { return starts_with(l, "ok N1"); }, 10));
+  }
+  ::kill(pid, SIGTERM);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  ::close(out[0]);
+  CHECK(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
+  const std::string record = read_file(record_path.string());
+  CHECK(record.find("{\"cmd\":\"G92 E0\"}") != std::string::npos);
+  CHECK(record.find("\"summary\"") != std::string::npos);
+  std::filesystem::remove(record_path);
 }

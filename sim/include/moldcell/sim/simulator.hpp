@@ -16,6 +16,25 @@
 //
 // Simulated time runs `time_scale` times faster than wall time (motion, heating, dwell, stalls,
 // keepalives); byte pacing is the wire and stays on wall time.
+//
+// Execution model. A move's ok comes when it enters the planner (capacity planner_buffer_moves-1
+// blocks, the executing one included, as Marlin's ring); the command ring holds
+// command_buffer_lines commands, the executing one included, and the firmware reads its RX buffer
+// only while the ring has room. The head block starts when the machine is idle and either
+// planner_buffer_moves-2 blocks are known after it (the planner of a well-fed printer), or the
+// command at the head of the ring blocks (G4, G28, M400, M109, ...: the planner is flushed), or
+// 20 ms of wall time passed without that (a starved planner: Marlin's first-move delay). With a
+// host that keeps up, the simulated motion time is therefore a function of the program alone.
+//
+// Every printer of a process runs on one shared event-loop thread (ppoll on all ptys, waking at
+// the earliest line end or timer of any of them, rounded up by 0.1 ms so that close deadlines
+// share a wake-up); byte due times are computed exactly, so pacing is unaffected by wake-up lag.
+//
+// Deviations from Marlin 2.1, on purpose: a numbered M110 takes effect when validated only
+// (Marlin applies it again when it executes, which breaks a host streaming past an un-acked
+// M110); the ADVANCED_OK reply after a Resend carries N<last_N> (Marlin prints the N of whatever
+// command is at the ring's head). Not simulated: SD card (Cap:SDCARD:0, M20..M30 are unknown
+// commands), M600, EEPROM (M500..M504), mesh levelling (G29), multiple extruders.
 
 #include <cstdint>
 #include <filesystem>
@@ -48,9 +67,16 @@ enum class FaultKind {
   ResendOld,       ///< "resend_old": ask for a line `value` (default 200) lines back (F8).
   ResendCurrent,   ///< "resend_current": `Resend:` for the next, never-sent line number (F9).
   Rerequest,       ///< "rerequest": from then on, answer every line with a resend of the same line (F10).
-  Stall,           ///< "stall": the link carries no bytes either way for `value` s (default 5) (F15, F16).
-  Awol,            ///< "awol": the link goes silent for good; input is swallowed (F14).
-  Disconnect,      ///< "disconnect": the pty disappears and a new one appears after `value` s (default 2) (F24).
+  /// "stall": after the line, the link carries no bytes either way for `value` s (default 5);
+  /// the machine keeps running (F15, F16).
+  Stall,
+  /// "awol": after the line, the link goes silent for good and input is swallowed, until a
+  /// reset (F14).
+  Awol,
+  /// "disconnect": the pty disappears (the host reads EOF/EIO) and a new one, with a new name,
+  /// appears after `value` s (default 2) (F24). The USB-powered board lost power: it boots again
+  /// when the new pty is opened (or at once if it does not reset on open).
+  Disconnect,
   Reset,           ///< "reset": external reset: state lost, `start` banner again (F21).
   ThermalRunaway,  ///< "thermal_runaway": the hot end stops heating; Marlin's runaway kill follows (F27).
   Stop,            ///< "stop": Marlin's Stopped state until M999 (F28).
@@ -190,7 +216,8 @@ struct SimSummary {
 };
 
 struct PrintRecord {
-  /// Every command accepted for execution (taken into the command queue), in order, exactly as
+  /// Every command accepted for execution (taken into the command ring; a kill or reset later
+  /// discards what had not run yet), in order, exactly as
   /// the host sent it minus the `N<n> ` prefix and `*checksum`, comments stripped and whitespace
   /// trimmed; M110 and host-injected commands (M105 polls) included. Each accepted line appears
   /// exactly once, whatever resends, duplicates and faults happened.
