@@ -94,6 +94,9 @@ int run_print(const PrintOptions& opt) {
     if (!s) return report(s.error());
     simulator = std::move(*s);
     params.transport.port = simulator->port_path();
+    // M155 S<n> counts in the simulator's clock: at high time scales autoreports would flood the
+    // paced wire and starve the oks, so the host polls nothing then.
+    if (opt.sim_time_scale > 10) params.protocol.temperature_interval_s = 0;
   }
 
   auto session = devices::PrinterSession::open(params);

@@ -233,7 +233,7 @@ class TermiosTransport final : public FdTransport {
     int fd = ::open(params_.port.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
     if (fd < 0) {
       const int err = errno;
-      if (err == ENOENT) return core::fail(core::ErrorCode::FileNotFound, params_.port + ": no such port");
+      if (err == ENOENT) return core::fail(core::ErrorCode::Device, params_.port + ": no such port");
       return tl::unexpected(device_error(params_.port, "cannot open", err));
     }
     if (!::isatty(fd)) {
@@ -359,7 +359,7 @@ core::Result<std::unique_ptr<Transport>> open_transport(const TransportParams& p
   if (params.baud <= 0) return core::fail(core::ErrorCode::InvalidArgument, params.port + ": baud must be positive");
   std::error_code ec;
   if (!std::filesystem::exists(params.port, ec))
-    return core::fail(core::ErrorCode::FileNotFound, params.port + ": no such port");
+    return core::fail(core::ErrorCode::Device, params.port + ": no such port (is the printer plugged in?)");
   // libserialport finds ports by their sysfs name: give it the real device behind a symlink.
   const std::string device = std::filesystem::canonical(params.port, ec).string();
   auto serial = std::make_unique<SerialTransport>(params, ec ? params.port : device);

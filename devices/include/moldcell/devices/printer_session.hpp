@@ -65,7 +65,7 @@ class PrinterSession {
  public:
   /// Opens the port and handshakes: waits for `start` or an ok to the repeated hello, then
   /// `M110 N0`, `M115` (capabilities), and arms temperature autoreport (`M155`) when offered,
-  /// `M113 S2` busy keepalives when offered. Errors: FileNotFound, Device (port), Timeout (no
+  /// `M113 S2` busy keepalives when offered. Errors: Device (port), Io (transcript), Timeout (no
   /// answer within handshake_timeout_s), InvalidArgument (params).
   static core::Result<std::unique_ptr<PrinterSession>> open(const SessionParams& params);
   ~PrinterSession();

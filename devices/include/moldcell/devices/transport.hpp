@@ -48,7 +48,7 @@ class Transport {
   /// Closes the link; safe to call twice.
   virtual void close() = 0;
   /// Closes and opens the same port spec again, re-applying every setting (after a disconnect a
-  /// symlink such as /dev/serial/by-id/... may point to a new tty). Errors: FileNotFound, Device.
+  /// symlink such as /dev/serial/by-id/... may point to a new tty). Errors: Device.
   virtual core::Result<void> reopen() = 0;
   /// The port spec this transport was opened with.
   virtual const std::string& port() const = 0;
@@ -59,8 +59,8 @@ class Transport {
 /// Opens `params.port`. Device paths go through libserialport with every setting applied
 /// explicitly (baud, 8 data bits, no parity, 1 stop bit, no XON/XOFF, no RTS/CTS or DTR/DSR flow
 /// control, DTR and RTS levels); a path that libserialport refuses but which is a tty (a pty)
-/// opens through termios with the same settings. Errors: FileNotFound (no such path),
-/// InvalidArgument (bad spec or baud), Device (open or configuration failed).
+/// opens through termios with the same settings. Errors: InvalidArgument (bad spec or baud),
+/// Device (no such port, open or configuration failed: exit code 3 in the CLI).
 core::Result<std::unique_ptr<Transport>> open_transport(const TransportParams& params);
 
 }  // namespace moldcell::devices
