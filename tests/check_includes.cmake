@@ -1,4 +1,5 @@
 # Fails when a module includes a moldcell header it may not (DESIGN.md "who may include whom"),
+cmake_policy(SET CMP0057 NEW)
 # or when a public header exposes a fenced third-party library.
 # Run as: cmake -DROOT=<source dir> -P check_includes.cmake
 set(allowed_core core)

@@ -14,7 +14,6 @@
 #include <CGAL/Polygon_mesh_processing/polygon_soup_to_polygon_mesh.h>
 #include <CGAL/Polygon_mesh_processing/repair_degeneracies.h>
 #include <CGAL/Polygon_mesh_processing/repair_polygon_soup.h>
-#include <CGAL/Polygon_mesh_processing/repair_self_intersections.h>
 #include <CGAL/Polygon_mesh_processing/stitch_borders.h>
 #include <CGAL/Polygon_mesh_processing/triangulate_hole.h>
 #include <CGAL/Surface_mesh.h>
@@ -105,20 +104,16 @@ Mesh to_core(const SurfaceMesh& sm) {
   return m;
 }
 
-SurfaceMesh to_surface_mesh(const Mesh& m) {
-  SurfaceMesh sm;
-  std::vector<SurfaceMesh::Vertex_index> vs;
-  vs.reserve(m.vertices.size());
-  for (const auto& p : m.vertices) vs.push_back(sm.add_vertex(Point(p.x, p.y, p.z)));
-  for (const auto& t : m.triangles) sm.add_face(vs[t[0]], vs[t[1]], vs[t[2]]);
-  return sm;
-}
-
 bool flawless(const MeshReport& r) { return r.verdict == Verdict::Ready; }
 
+// STL stores float32: round so that the checks below judge the mesh that will be written.
+void round_to_float(Mesh& m) {
+  for (auto& v : m.vertices)
+    for (int k = 0; k < 3; ++k) v[k] = static_cast<double>(static_cast<float>(v[k]));
+}
+
 // The CGAL part: soup repair, consistent orientation, stitching, degeneracies, holes.
-Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, double diagonal,
-                            std::vector<std::string>& actions) {
+Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, std::vector<std::string>& actions) {
   std::vector<Point> points;
   points.reserve(input.vertices.size());
   for (const auto& v : input.vertices) points.emplace_back(v.x, v.y, v.z);
@@ -175,6 +170,16 @@ Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, doubl
     std::vector<SurfaceMesh::Face_index> new_faces;
     std::vector<SurfaceMesh::Vertex_index> new_vertices;
     PMP::triangulate_and_refine_hole(sm, h, std::back_inserter(new_faces), std::back_inserter(new_vertices));
+    // A loop that winds around a corner has a small flat area but a large patch: measure it.
+    const double patch_fraction = PMP::area(new_faces, sm) / std::max(total_area, 1e-300);
+    if (patch_fraction > params.max_hole_area_rel) {
+      ++too_large;
+      if (patch_fraction > largest_fraction) {
+        largest_fraction = patch_fraction;
+        largest_edges = loop.size();
+      }
+      continue;
+    }
     ++filled;
     added += new_faces.size();
   }
@@ -258,13 +263,14 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
   if (progress) progress->update("repair", 0.2);
   Result<Mesh> surface = [&]() -> Result<Mesh> {
     try {
-      return repair_surface(work, params, diagonal, out.actions);
+      return repair_surface(work, params, out.actions);
     } catch (const std::exception& e) {
       return fail(ErrorCode::Internal, std::string("CGAL repair failed: ") + e.what());
     }
   }();
   if (!surface && surface.error().code != ErrorCode::Internal) return tl::unexpected(surface.error());
   if (surface) work = std::move(*surface);
+  round_to_float(work);
   if (progress && progress->cancelled()) return fail(ErrorCode::Cancelled, "repair cancelled");
 
   auto report = validate(work, vp, progress);
@@ -281,30 +287,6 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
     if (!report) return tl::unexpected(report.error());
   }
 
-  // Local self-intersection removal keeps full detail where CGAL manages it.
-  // CGAL's local repair pays off for a few crossings; for thousands the voxel path is faster.
-  const long long local_limit = std::max<long long>(200, static_cast<long long>(work.triangles.size() / 100));
-  if (report->self_intersecting_pairs > 0 && report->self_intersecting_pairs <= local_limit && report->closed &&
-      report->manifold) {
-    if (progress) progress->update("repair", 0.5);
-    try {
-      SurfaceMesh sm = to_surface_mesh(work);
-      const bool ok = PMP::experimental::remove_self_intersections(sm);
-      sm.collect_garbage();
-      Mesh candidate = to_core(sm);
-      auto cr = validate(candidate, vp, progress);
-      if (!cr) return tl::unexpected(cr.error());
-      if (ok && flawless(*cr)) {
-        out.actions.push_back(fmt::format("removed {} self-intersecting face pairs by local remeshing",
-                                          report->self_intersecting_pairs));
-        work = std::move(candidate);
-        report = std::move(cr);
-      }
-    } catch (const std::exception& e) {
-      log->info("local self-intersection removal failed: {}", e.what());
-    }
-  }
-
   if (!flawless(*report)) {
     if (!params.voxel_fallback)
       return fail(ErrorCode::Unrepairable,
@@ -318,6 +300,7 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
       // The hole-filled surface when it is closed (its inside is well defined), else the input.
       auto vr = voxel_remesh(report->boundary_edges == 0 ? work : welded_input, voxel, progress);
       if (!vr) return tl::unexpected(vr.error());
+      round_to_float(vr->mesh);
       auto vrep = validate(vr->mesh, vp, progress);
       if (!vrep) return tl::unexpected(vrep.error());
       if (params.fill_internal_voids && vrep->internal_voids > 0) {

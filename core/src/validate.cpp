@@ -93,14 +93,28 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
   }
   r.nonmanifold_vertices = detail::count_nonmanifold_vertices(mesh, degenerate, edges);
 
-  const auto loops = detail::boundary_loops(edges);
+  // Hole sizes are judged as repair sees them, after welding coincident vertices (OBJ and
+  // STL exports often duplicate them along seams, which looks like long open loops).
+  Mesh welded;
+  const Mesh* hole_mesh = &mesh;
+  detail::EdgeTable welded_edges;
+  const detail::EdgeTable* hole_edges = &edges;
+  if (r.boundary_edges > 0) {
+    welded = mesh;
+    if (weld_exact(welded) > 0) {
+      welded_edges = detail::build_edge_table(welded, degenerate);
+      hole_mesh = &welded;
+      hole_edges = &welded_edges;
+    }
+  }
+  const auto loops = detail::boundary_loops(*hole_edges);
   r.boundary_loops = loops.size();
   for (const auto& loop : loops) {
     double perimeter = 0;
     for (std::size_t i = 0; i < loop.size(); ++i)
-      perimeter += norm(mesh.vertices[loop[(i + 1) % loop.size()]] - mesh.vertices[loop[i]]);
+      perimeter += norm(hole_mesh->vertices[loop[(i + 1) % loop.size()]] - hole_mesh->vertices[loop[i]]);
     std::vector<Vec3> points;
-    for (auto v : loop) points.push_back(mesh.vertices[v]);
+    for (auto v : loop) points.push_back(hole_mesh->vertices[v]);
     r.largest_hole_edges = std::max(r.largest_hole_edges, loop.size());
     r.largest_hole_perimeter_mm = std::max(r.largest_hole_perimeter_mm, perimeter);
     r.largest_hole_area_mm2 = std::max(r.largest_hole_area_mm2, detail::loop_vector_area(points));

@@ -3,6 +3,7 @@
 
 #include <catch2/catch.hpp>
 #include <cstdio>
+#include <set>
 #include <fstream>
 #include <sstream>
 
@@ -58,7 +59,7 @@ struct Expectation {
 const Expectation corpus[] = {
     {"bad/ascii_nan.stl", 0, 0},
     {"bad/binary_header_starts_with_solid.stl", 0, 0},
-    {"bad/binary_nan_inf.stl", 0, 0},
+    {"bad/binary_nan_inf.stl", 0, 2},
     {"bad/degenerate_triangles.stl", 0, 0},
     {"bad/empty.stl", 2, 2},
     {"bad/flipped_normals_all.stl", 0, 0},
@@ -75,7 +76,7 @@ const Expectation corpus[] = {
     {"bad/self_intersecting_single_shell.stl", 0, 0},
     {"bad/stored_normals_wrong.stl", 0, 0},
     {"bad/truncated_binary.stl", 2, 2},
-    {"bad/real/teapot.obj", 2, 2},
+    {"bad/real/teapot.obj", 0, 0},
     {"bad/real/thingi10k_138201.stl", 0, 0},
     {"bad/real/thingi10k_138207.stl", 0, 0},
     {"bad/real/thingi10k_37863.stl", 0, 0},

@@ -1,6 +1,7 @@
 // The one config reader: defaults, bounds, unknown keys (all named), and every shipped config loads.
 
 #include <catch2/catch.hpp>
+#include <fstream>
 
 #include <moldcell/core/profiles.hpp>
 #include <moldcell/core/repair.hpp>

@@ -78,15 +78,15 @@ TEST_CASE("overlapping shells become their union by the voxel fallback", "[repai
 }
 
 TEST_CASE("an open surface is refused, not voxelised into nonsense", "[repair]") {
-  auto read = core::read_mesh(test::model("bad/real/teapot.obj"));
-  REQUIRE(read);
-  auto r = core::repair(read->mesh);
+  core::Mesh half_cube = test::cube(20);
+  half_cube.triangles.resize(6);  // three of the six sides: a U-shaped sheet
+  auto r = core::repair(half_cube);
   REQUIRE_FALSE(r);
   CHECK(r.error().code == core::ErrorCode::Unrepairable);
   CHECK_THAT(r.error().message, Catch::Contains("open surface"));
 }
 
-TEST_CASE("dragon.stl: 20 self-intersecting pairs removed, volume within 1%", "[repair][slow]") {
+TEST_CASE("dragon.stl: 20 self-intersecting pairs resolved, volume within 1%", "[repair][slow]") {
   auto read = core::read_mesh(test::model("real/stl/dragon.stl"));
   REQUIRE(read);
   const double input_volume = core::signed_volume(read->mesh);

@@ -89,9 +89,15 @@ TEST_CASE("duplicate faces: every facet three times", "[validate]") {
   CHECK(r.nonmanifold_edges > 0);
 }
 
-TEST_CASE("an open container is rejected with the reason", "[validate]") {
-  const auto r = inspect("bad/real/teapot.obj");
-  CHECK(r.boundary_edges == 1036);
-  CHECK(r.verdict == core::Verdict::Rejected);
-  CHECK_THAT(r.reason, Catch::Contains("open surface"));
+TEST_CASE("the teapot's small openings are fillable; a sheet is rejected with the reason", "[validate]") {
+  const auto teapot = inspect("bad/real/teapot.obj");
+  CHECK(teapot.boundary_edges > 0);
+  CHECK(teapot.verdict == core::Verdict::Repairable);
+  core::Mesh sheet;
+  sheet.vertices = {{0, 0, 0}, {10, 0, 0}, {10, 10, 0}, {0, 10, 0}};
+  sheet.triangles = {{0, 1, 2}, {0, 2, 3}};
+  auto r = core::validate(sheet);
+  REQUIRE(r);
+  CHECK(r->verdict == core::Verdict::Rejected);
+  CHECK_THAT(r->reason, Catch::Contains("open surface"));
 }

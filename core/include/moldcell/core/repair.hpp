@@ -1,7 +1,9 @@
 #pragma once
 // Mesh repair: weld, drop degenerate and duplicate faces, fix orientation (outward), stitch and
-// fill small holes, fill sealed internal voids, try to remove self-intersections locally, and
-// fall back to a voxel remesh (OpenVDB level set) when the result still is not a valid solid.
+// fill small holes, fill sealed internal voids, and fall back to a voxel remesh (OpenVDB level
+// set) when the result still is not a valid solid (self-intersections, leftover non-manifold
+// geometry). CGAL 5.5's experimental local self-intersection removal was tried and dropped: on
+// some inputs of the broken-file corpus it ran for minutes.
 
 #include <string>
 #include <vector>
