@@ -18,13 +18,17 @@ configure: deps
 build: configure
 	cmake --build $(BUILD) -j$(JOBS)
 
-# The main job on the bundled example: inspect a damaged download, repair it, inspect the result.
+# The main job on the bundled examples: inspect a damaged download, repair it, inspect the
+# result; then print our example G-code on a simulated two-printer workcell (a fresh journal).
 demo: build
 	mkdir -p $(DEMO_OUT)
 	$(MOLDCELL) inspect examples/models/trefoil_damaged.stl
 	$(MOLDCELL) repair examples/models/trefoil_damaged.stl $(DEMO_OUT)/trefoil_repaired.stl
 	$(MOLDCELL) inspect $(DEMO_OUT)/trefoil_repaired.stl
-	@echo "demo outputs are in $(DEMO_OUT)/"
+	rm -rf out/workcell
+	$(MOLDCELL) workcell run configs/workcell/two_sims.json
+	$(MOLDCELL) workcell status configs/workcell/two_sims.json
+	@echo "demo outputs: $(DEMO_OUT)/trefoil_repaired.stl, workcell journal in out/workcell/"
 
 test: test-release test-sanitize test-fuzz
 
