@@ -271,6 +271,9 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
   if (!surface && surface.error().code != ErrorCode::Internal) return tl::unexpected(surface.error());
   if (surface) work = std::move(*surface);
   round_to_float(work);
+  if (surface && out.before.inconsistent_edges > 0)
+    out.actions.push_back(fmt::format("re-wound faces so that the {} inconsistently oriented edges agree",
+                                      out.before.inconsistent_edges));
   if (progress && progress->cancelled()) return fail(ErrorCode::Cancelled, "repair cancelled");
 
   auto report = validate(work, vp, progress);
