@@ -67,6 +67,15 @@ int run_plan(const PlanOptions& opt) {
   std::cout << fmt::format("membranes     {} parting + {} additional edges, {} patches, area {:.2f} x object\n",
                            layout->parting_edges, layout->additional_edges, q.membrane_patches,
                            q.membrane_area_ratio);
+  const auto& c = layout->completion;
+  if (params.completion.enabled)
+    std::cout << fmt::format(
+        "completion    {} of {} additional edges pruned ({} tiny patches), {} floating pieces merged{}, "
+        "{} handles cut with {} edges\n",
+        c.pruned_edges, c.paper_edges, c.pruned_patches, c.merged_pieces,
+        c.unmerged_floating_pieces ? fmt::format(" ({} enclosed by the parting surface stay)", c.unmerged_floating_pieces)
+                                   : std::string(),
+        c.handles, c.completion_edges);
   std::cout << fmt::format("pieces        {} + {} crumbs ({} with handles, {} off the shell): {}\n",
                            q.topology.pieces.size() - q.topology.crumbs, q.topology.crumbs,
                            q.topology.pieces_with_handles, q.topology.pieces_off_shell,

@@ -1,14 +1,16 @@
 // Prints, per model at the default planner density: surface and volume sizes, the time of each
-// stage (median of several runs) and the peak resident memory. Not a timed test.
+// stage (median of several runs, also per million tets), the peak resident memory of planning
+// that model (VmHWM, reset before each model), the completion's work and the membrane angles.
+// Not a timed test.
 //
 //   bench_planner [--runs N] [--repair] [--compare-unweighted] MODEL...
 // Without models it runs dragon (repaired) and igea from the shared models folder.
 
-#include <sys/resource.h>
-
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <map>
 #include <string>
 #include <vector>
@@ -27,11 +29,17 @@ using namespace moldcell;
 
 namespace {
 
+// Peak resident memory since the last reset_peak_rss(), MB (VmHWM of /proc/self/status).
 double peak_rss_mb() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return static_cast<double>(usage.ru_maxrss) / 1024.0;  // Linux: KiB
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;  // kB
+  return 0;
 }
+
+// Linux ≥ 4.0: writing 5 to clear_refs resets VmHWM to the current resident size.
+void reset_peak_rss() { std::ofstream("/proc/self/clear_refs") << "5"; }
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -71,6 +79,7 @@ int main(int argc, char** argv) {
       }
       mesh = std::move(repaired->mesh);
     }
+    reset_peak_rss();
     std::map<std::string, std::vector<double>> times;
     std::vector<std::string> order;
     planner::CutLayout last;
@@ -101,12 +110,25 @@ int main(int argc, char** argv) {
     std::printf("  cut edges          %zu parting, %zu additional\n", last.parting_edges, last.additional_edges);
     std::printf("  pieces             %zu (%s)\n", last.quality.topology.pieces.size(),
                 last.quality.topology.all_balls() ? "all balls" : "NOT all balls");
-    std::printf("  median of %d runs, seconds:\n", runs);
-    for (const auto& stage : order) std::printf("    %-22s %8.3f\n", stage.c_str(), median(times[stage]));
-    const double membrane_s = median(times["membrane edges"]);
-    std::printf("  membrane stage      %.2f s per million tets\n", membrane_s / (tets * 1e-6));
+    const auto& c = last.completion;
+    std::printf("  completion         %zu of %zu additional edges pruned (%zu of %zu patches), %zu floating "
+                "pieces merged (%zu left), %zu handles in %zu pieces cut with %zu edges (%zu forced)\n",
+                c.pruned_edges, c.paper_edges, c.pruned_patches, c.paper_patches, c.merged_pieces,
+                c.unmerged_floating_pieces, c.handles, c.pieces_with_handles, c.completion_edges, c.forced_vertices);
+    const auto& q = last.quality;
+    std::printf("  membrane area      %.3f x object (parting %.0f, additional %.0f, completion %.0f mm2)\n",
+                q.membrane_area_ratio, q.parting_area_mm2, q.additional_area_mm2, q.completion_area_mm2);
+    std::printf("  median angle at M  %.1f deg", q.median_angle_deg);
+    if (q.median_angle_unweighted_deg >= 0) std::printf(" (unweighted paths %.1f deg)", q.median_angle_unweighted_deg);
+    std::printf("\n  median of %d runs:        seconds   s per M tets\n", runs);
+    for (const auto& stage : order) {
+      const double t = median(times[stage]);
+      std::printf("    %-22s %8.3f %8.3f\n", stage.c_str(), t, t / (tets * 1e-6));
+    }
     const double rss = peak_rss_mb();
     std::printf("  peak RSS            %.0f MB (%.2f GB per million tets)\n", rss, rss / 1024.0 / (tets * 1e-6));
+    double load[3] = {0, 0, 0};
+    if (getloadavg(load, 3) == 3) std::printf("  load average        %.2f %.2f %.2f\n", load[0], load[1], load[2]);
   }
   return 0;
 }

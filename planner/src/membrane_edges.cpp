@@ -223,7 +223,7 @@ EdgeCuts tet_edge_cuts(const std::vector<std::array<std::uint32_t, 6>>& tet_edge
       const auto c = cut[tet_edges[t][e]];
       if (c == EdgeCut::None) continue;
       cuts.tet_edge_mask[t] |= static_cast<std::uint8_t>(1u << e);
-      if (c == EdgeCut::Additional) cuts.tet_edge_kind[t] |= static_cast<std::uint8_t>(1u << e);
+      if (c != EdgeCut::Parting) cuts.tet_edge_kind[t] |= static_cast<std::uint8_t>(1u << e);
     }
   return cuts;
 }

@@ -15,7 +15,9 @@
 
 namespace moldcell::planner {
 
-enum class EdgeCut : std::uint8_t { None = 0, Parting = 1, Additional = 2 };
+/// Why an edge is cut. Topological cuts are added by the completion (topological_completion.hpp)
+/// and are meshed as additional membranes.
+enum class EdgeCut : std::uint8_t { None = 0, Parting = 1, Additional = 2, Topological = 3 };
 
 struct MembraneEdgeStats {
   std::size_t parting = 0;
@@ -47,7 +49,7 @@ core::Result<MembraneEdges> membrane_edges(const TetVolume& volume, const EdgeGr
                                            const HullQuery& hull, const MembraneEdgeParams& params,
                                            core::Progress& progress);
 
-/// Per-tet masks for the membrane stage from per-edge flags.
+/// Per-tet masks for the membrane stage from per-edge flags (Topological cuts count as additional).
 EdgeCuts tet_edge_cuts(const std::vector<std::array<std::uint32_t, 6>>& tet_edges, const std::vector<EdgeCut>& cut);
 
 }  // namespace moldcell::planner

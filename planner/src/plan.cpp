@@ -15,6 +15,7 @@
 #include "escape_paths.hpp"
 #include "membrane_edges.hpp"
 #include "surface_index.hpp"
+#include "topological_completion.hpp"
 
 namespace moldcell::planner {
 
@@ -24,6 +25,7 @@ void describe(PlanParams& p, core::FieldVisitor& v) {
   v.object("volume", [&](core::FieldVisitor& w) { describe(p.volume, w); });
   v.object("escape", [&](core::FieldVisitor& w) { describe(p.escape, w); });
   v.object("membranes", [&](core::FieldVisitor& w) { describe(p.membranes, w); });
+  v.object("completion", [&](core::FieldVisitor& w) { describe(p.completion, w); });
   v.object("meshing", [&](core::FieldVisitor& w) { describe(p.meshing, w); });
   v.object("smoothing", [&](core::FieldVisitor& w) { describe(p.smoothing, w); });
   v.field("compare_unweighted", p.compare_unweighted);
@@ -76,21 +78,45 @@ std::vector<double> membrane_angles(const MembraneSurface& c, const core::Mesh& 
   return angles;
 }
 
-double area(const MembraneSurface& c) {
-  double a = 0;
-  for (const auto& t : c.faces)
-    a += 0.5 * core::norm(core::cross(c.points[t[1]] - c.points[t[0]], c.points[t[2]] - c.points[t[0]]));
-  return a;
+double face_area(const MembraneSurface& c, std::size_t f) {
+  const auto& t = c.faces[f];
+  return 0.5 * core::norm(core::cross(c.points[t[1]] - c.points[t[0]], c.points[t[2]] - c.points[t[0]]));
+}
+
+// Membrane area by kind into `q`: parting, additional from the membrane test, added by the
+// completion (an additional face's share of the completion is that of the Topological edges
+// among the additional cut edges of its tet).
+void membrane_areas(const MembraneSurface& c, const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
+                    const std::vector<EdgeCut>& cut, PlanQuality& q) {
+  q.membrane_area_mm2 = q.parting_area_mm2 = q.additional_area_mm2 = q.completion_area_mm2 = 0;
+  for (std::size_t f = 0; f < c.faces.size(); ++f) {
+    const double a = face_area(c, f);
+    q.membrane_area_mm2 += a;
+    if (c.face_kind[f] == static_cast<std::uint8_t>(MembraneKind::Parting)) {
+      q.parting_area_mm2 += a;
+      continue;
+    }
+    int paper = 0, topological = 0;
+    for (auto e : tet_edges[c.face_tet[f]]) {
+      paper += cut[e] == EdgeCut::Additional;
+      topological += cut[e] == EdgeCut::Topological;
+    }
+    const double share = paper + topological > 0 ? static_cast<double>(topological) / (paper + topological) : 0.0;
+    q.completion_area_mm2 += share * a;
+    q.additional_area_mm2 += (1 - share) * a;
+  }
 }
 
 struct LayoutPass {
   EscapePaths paths;
-  MembraneEdges edges;
+  MembraneEdges edges;  ///< the cut flags as completed
+  Completion completion;
   EdgeCuts cuts;
   MembraneSurface membranes;
 };
 
 struct Context {
+  const MoldVolume& mold;
   const TetVolume& volume;
   const EdgeGraph& graph;
   const std::vector<std::array<std::uint32_t, 6>>& tet_edges;
@@ -99,9 +125,10 @@ struct Context {
   const SurfaceIndex& object_index;
   const HullQuery& hull;
   const core::Mesh& hull_mesh;
+  double object_area_mm2;
 };
 
-// Escape paths → membrane edges → membrane surface → smoothing, for one metric.
+// Escape paths → membrane edges → completion → membrane surface → smoothing, for one metric.
 core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& params, const EscapePathParams& escape,
                                      core::Progress& progress, Stopwatch* watch) {
   LayoutPass pass;
@@ -113,8 +140,13 @@ core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& param
                               ctx.hull, params.membranes, progress);
   if (!edges) return tl::unexpected(edges.error());
   pass.edges = std::move(*edges);
-  pass.cuts = tet_edge_cuts(ctx.tet_edges, pass.edges.cut);
   if (watch) watch->lap("membrane edges");
+  const CutVolume cv{ctx.volume, ctx.mold.tet_neighbors, ctx.graph, ctx.tet_edges, ctx.mold.object_face_shell,
+                     ctx.mold.object_shells};
+  pass.completion = complete_cut_layout(cv, pass.paths.forest.distance, ctx.object_area_mm2, params.completion,
+                                        pass.edges.cut);
+  pass.cuts = tet_edge_cuts(ctx.tet_edges, pass.edges.cut);
+  if (watch) watch->lap("completion");
   auto surface = extract_membranes(ctx.volume, pass.cuts, params.meshing, &progress);
   if (!surface) return tl::unexpected(surface.error());
   pass.membranes = std::move(*surface);
@@ -197,7 +229,8 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
                        0.8 * params.volume.mold_margin_mm};
   watch.lap("distances");
 
-  const Context ctx{vol, graph, tet_edges, *distance, object, object_index, hull, hull_mesh};
+  const Context ctx{out.volume, vol,  graph,     tet_edges, *distance, object, object_index,
+                    hull,       hull_mesh, core::surface_area(object)};
   auto pass = layout_pass(ctx, params, params.escape, progress, &watch);
   if (!pass) return tl::unexpected(pass.error());
   out.cuts = std::move(pass->cuts);
@@ -207,12 +240,10 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   out.loops_tested = pass->edges.stats.loops_tested;
   out.loop_triangles = pass->edges.stats.triangles_built;
   out.loop_triangles_exact = pass->edges.stats.triangles_exact;
+  out.completion = pass->completion.stats;
 
-  std::vector<std::uint8_t> cut(graph.edges.size());
-  for (std::size_t e = 0; e < cut.size(); ++e) cut[e] = pass->edges.cut[e] != EdgeCut::None;
-  auto complex = cut_complex(vol, out.volume.tet_neighbors, graph, tet_edges, cut, out.volume.object_face_shell,
-                             out.volume.object_shells);
-  out.quality.topology = std::move(complex.topology);
+  const auto& complex = pass->completion.complex;
+  out.quality.topology = complex.topology;
   out.labels.point_side = pass->paths.point_side;
   out.labels.piece_count = static_cast<int>(out.quality.topology.pieces.size());
   out.labels.tet_side.resize(vol.tets.size());
@@ -239,7 +270,7 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   const auto angles = membrane_angles(out.membranes, object, object_index);
   out.quality.median_angle_deg = median(angles);
   out.quality.angle_samples = angles.size();
-  out.quality.membrane_area_mm2 = area(out.membranes);
+  membrane_areas(out.membranes, tet_edges, pass->edges.cut, out.quality);
   out.quality.object_area_mm2 = core::surface_area(model);
   out.quality.membrane_area_ratio = out.quality.membrane_area_mm2 / out.quality.object_area_mm2;
   out.quality.membrane_patches = out.membranes.patch_count;
@@ -311,9 +342,30 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
                    q.median_angle_unweighted_deg < 0 ? json(nullptr) : json(q.median_angle_unweighted_deg)},
                   {"membrane_angle_samples", q.angle_samples},
                   {"membrane_area_mm2", q.membrane_area_mm2},
+                  {"membrane_area_by_kind_mm2",
+                   {{"parting", q.parting_area_mm2},
+                    {"additional", q.additional_area_mm2},
+                    {"completion", q.completion_area_mm2}}},
                   {"object_area_mm2", q.object_area_mm2},
                   {"membrane_area_ratio", q.membrane_area_ratio},
                   {"membrane_patches", q.membrane_patches}};
+  const auto& c = layout.completion;
+  // Edge counts and dual-area estimates (topological_completion.hpp) of each step.
+  j["completion"] = {{"paper_additional_edges", c.paper_edges},
+                     {"paper_additional_patches", c.paper_patches},
+                     {"paper_additional_area_mm2_est", c.paper_area_mm2},
+                     {"pruned_edges", c.pruned_edges},
+                     {"pruned_patches", c.pruned_patches},
+                     {"pruned_area_mm2_est", c.pruned_area_mm2},
+                     {"floating_pieces", c.floating_pieces},
+                     {"merged_pieces", c.merged_pieces},
+                     {"merge_uncut_edges", c.merge_uncut_edges},
+                     {"unmerged_floating_pieces", c.unmerged_floating_pieces},
+                     {"pieces_with_handles_before", c.pieces_with_handles},
+                     {"handles_before", c.handles},
+                     {"completion_edges", c.completion_edges},
+                     {"forced_vertices", c.forced_vertices},
+                     {"completion_area_mm2_est", c.completion_area_mm2}};
   j["config"] = core::to_json(params);
   return j;
 }

@@ -61,18 +61,23 @@ TEST_CASE("the torus plans into two balls parted across its flat side", "[planne
 TEST_CASE("the trefoil knot has handles without additional membranes and gets some", "[planner][plan]") {
   auto params = testing::coarse_params();
   params.membranes.additional_membranes = false;
+  params.completion.enabled = false;
   auto parting_only = plan_model("procedural/trefoil_knot_tube.stl", params);
   REQUIRE(parting_only.has_value());
   CHECK(parting_only->additional_edges == 0);
+  CHECK(parting_only->completion.completion_edges == 0);
   // Each half of the mold wraps over the knot's arches: the metric must see those handles.
   CHECK(parting_only->quality.topology.pieces_with_handles > 0);
 
   params.membranes.additional_membranes = true;
+  params.completion.enabled = true;
   auto full = plan_model("procedural/trefoil_knot_tube.stl", params);
   REQUIRE(full.has_value());
   check_layout(*full);
   CHECK(full->additional_edges > 0);
   CHECK(full->loop_triangles_exact < full->loop_triangles);  // the ball rejection does work
+  CHECK(full->completion.paper_edges == full->additional_edges);
+  CHECK(full->quality.topology.all_balls());
 }
 
 TEST_CASE("the weighted metric makes membranes meet M more steeply than plain geodesics", "[planner][plan]") {
@@ -114,9 +119,8 @@ TEST_CASE("configs/planner.json holds exactly the built-in defaults", "[planner]
   CHECK_THAT(rejected.error().message, Catch::Contains("weight_epsilon"));
 }
 
-// Hidden ([.]) until the planner cuts every handle: knot-class models still leave pieces with
-// b1 > 0 (issue 3 stays open). Run it with: planner_tests "[acceptance]".
-TEST_CASE("acceptance models plan with every silicone piece a topological ball", "[planner][plan][slow][.][acceptance]") {
+// The issue's acceptance list at the default parameters (a few minutes: [slow]).
+TEST_CASE("acceptance models plan with every silicone piece a topological ball", "[planner][plan][slow][acceptance]") {
   struct Case {
     const char* model;
     bool repair;
@@ -146,7 +150,8 @@ TEST_CASE("acceptance models plan with every silicone piece a topological ball",
       check_layout(*layout);
       INFO("pieces " << layout->quality.topology.pieces.size() << ", with handles "
                      << layout->quality.topology.pieces_with_handles << ", off shell "
-                     << layout->quality.topology.pieces_off_shell);
+                     << layout->quality.topology.pieces_off_shell << ", left floating "
+                     << layout->completion.unmerged_floating_pieces);
       CHECK(layout->quality.topology.all_balls());
     }
   }

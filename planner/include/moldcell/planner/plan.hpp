@@ -1,7 +1,8 @@
 #pragma once
 // The cut-layout planner (issue 3, paper §4): analysis surface → parting directions → mold
 // volume (TetGen) → boundary partition → escape paths → parting and additional membrane edges →
-// membrane surface (marching tetrahedra) → smoothing, with the quality figures of DESIGN.md.
+// topological completion (every piece a ball) → membrane surface (marching tetrahedra) →
+// smoothing, with the quality figures of DESIGN.md.
 
 #include <string>
 #include <vector>
@@ -21,6 +22,7 @@
 #include <moldcell/planner/parting_directions.hpp>
 #include <moldcell/planner/smoothing.hpp>
 #include <moldcell/planner/tet_volume.hpp>
+#include <moldcell/planner/topological_completion.hpp>
 
 namespace moldcell::planner {
 
@@ -30,6 +32,7 @@ struct PlanParams {
   MoldVolumeParams volume;
   EscapePathParams escape;
   MembraneEdgeParams membranes;
+  CompletionParams completion;
   MembraneParams meshing;
   SmoothingParams smoothing;
   /// Also plan with plain Euclidean escape paths and report that layout's median membrane
@@ -54,6 +57,10 @@ struct PlanQuality {
   double median_angle_unweighted_deg = -1;  ///< the same with plain Euclidean paths; −1 if not run
   std::size_t angle_samples = 0;        ///< membrane edges on M that entered the median
   double membrane_area_mm2 = 0;
+  /// membrane_area_mm2 by kind: the parting surface, the additional membranes of the paper's
+  /// test, those the completion added (a face in a tet with both kinds of additional cut edges is
+  /// shared out by their counts).
+  double parting_area_mm2 = 0, additional_area_mm2 = 0, completion_area_mm2 = 0;
   double object_area_mm2 = 0;
   double membrane_area_ratio = 0;       ///< membrane area / object area
   std::uint32_t membrane_patches = 0;
@@ -68,7 +75,10 @@ struct CutLayout {
   MembraneSurface membranes;            ///< smoothed
   PlanQuality quality;
   std::vector<StageTime> times;
+  /// Cut edges: parting surface, additional membranes from the paper's test (before pruning; see
+  /// `completion` for what was pruned and added), and all edges of the volume.
   std::size_t parting_edges = 0, additional_edges = 0, edges = 0;
+  CompletionStats completion;
   /// The membrane test's work: loops built, their spanning triangles, and how many of those
   /// needed the exact AABB test (the rest were rejected by the clearance-ball test).
   std::size_t loops_tested = 0, loop_triangles = 0, loop_triangles_exact = 0;
