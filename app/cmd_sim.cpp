@@ -1,10 +1,7 @@
 // moldcell sim: a simulated Marlin 2 printer on a pty, until SIGINT/SIGTERM.
 
-#include <csignal>
-#include <cstdio>
 #include <iostream>
 #include <memory>
-#include <mutex>
 
 #include <fmt/format.h>
 
@@ -23,6 +20,7 @@ struct SimOptions {
   int baud = 0;
   bool no_advanced_ok = false;
   bool no_pace = false;
+  bool no_reset_on_open = false;
   std::string link;
   std::string record;
   std::uint64_t seed = 1;
@@ -45,27 +43,21 @@ int run_sim(const SimOptions& o) {
   params.link_path = o.link;
   params.record_path = o.record;
   params.seed = o.seed;
+  params.dialect.reset_on_open = !o.no_reset_on_open;
   // The path goes to stdout, one line each time a pty appears (again after a disconnect fault).
-  auto out_mutex = std::make_shared<std::mutex>();
-  params.on_port = [out_mutex](const std::string& path) {
-    std::lock_guard lk(*out_mutex);
-    std::fputs((path + "\n").c_str(), stdout);
-    std::fflush(stdout);
-  };
+  params.on_port = stdout_line_printer();
 
-  // Block the signals before the simulator thread exists so that only sigwait sees them.
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &set, nullptr);
-
-  auto printer = sim::SimulatedPrinter::start(params);
-  if (!printer) return report(printer.error());
-  int sig = 0;
-  sigwait(&set, &sig);
-  (*printer)->stop();
-  const sim::SimSummary s = (*printer)->record().summary;
+  std::unique_ptr<sim::SimulatedPrinter> printer;
+  const int rc = run_until_signal(
+      [&] {
+        auto started = sim::SimulatedPrinter::start(params);
+        if (!started) return report(started.error());
+        printer = std::move(*started);
+        return static_cast<int>(Ok);
+      },
+      [&] { printer->stop(); });
+  if (rc != Ok) return rc;
+  const sim::SimSummary s = printer->record().summary;
   std::cerr << fmt::format(
       "sim: {} lines received, {} commands, {} line-number / {} checksum errors, {} resends, {} faults; "
       "print time {:.1f} s (motion {:.1f} s), filament {:.1f} mm, {} layers\n",
@@ -91,6 +83,9 @@ void add_sim_command(CLI::App& root, Runner& chosen) {
   cmd->add_option("--baud", opts->baud, "Baud rate (default: the profile's)")->check(CLI::Range(1200, 4000000));
   cmd->add_flag("--no-advanced-ok", opts->no_advanced_ok, "Plain 'ok' replies instead of ADVANCED_OK");
   cmd->add_flag("--no-pace", opts->no_pace, "Do not pace bytes at the baud rate");
+  cmd->add_flag("--no-reset-on-open", opts->no_reset_on_open,
+                "A board that does not reboot when the port opens (native USB): it boots at start and keeps its "
+                "state across host connections");
   cmd->add_option("--link", opts->link, "Keep a symlink here pointing at the current pty (like /dev/serial/by-id)");
   cmd->add_option("--record", opts->record, "Write the print record (JSON lines) here on exit");
   cmd->add_option("--seed", opts->seed, "Seed of the fault generator");

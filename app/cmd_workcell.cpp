@@ -2,7 +2,6 @@
 // printing, live status, and a journal that survives the controller being killed.
 
 #include <condition_variable>
-#include <csignal>
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -221,21 +220,16 @@ int run_sim_printer(const WorkcellOptions& o) {
   if (!params) return report(params.error());
   params->link_path = printer->port;
   params->record_path = o.record;
-  params->on_port = [](const std::string& path) {
-    std::fputs((path + "\n").c_str(), stdout);
-    std::fflush(stdout);
-  };
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &set, nullptr);  // before the simulator thread exists
-  auto s = sim::SimulatedPrinter::start(*params);
-  if (!s) return report(s.error());
-  int sig = 0;
-  sigwait(&set, &sig);
-  (*s)->stop();
-  return Ok;
+  params->on_port = stdout_line_printer();
+  std::unique_ptr<sim::SimulatedPrinter> simulator;
+  return run_until_signal(
+      [&] {
+        auto started = sim::SimulatedPrinter::start(*params);
+        if (!started) return report(started.error());
+        simulator = std::move(*started);
+        return static_cast<int>(Ok);
+      },
+      [&] { simulator->stop(); });
 }
 
 void add_workcell_command(CLI::App& root, Runner& chosen) {

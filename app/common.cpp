@@ -6,7 +6,10 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <memory>
+#include <mutex>
 
+#include <pthread.h>
 #include <unistd.h>
 
 namespace moldcell::app {
@@ -67,6 +70,28 @@ int exit_code(core::ErrorCode code) {
 int report(const core::Error& error) {
   std::cerr << "moldcell: " << error.message << '\n';
   return exit_code(error.code);
+}
+
+int run_until_signal(const std::function<int()>& start, const std::function<void()>& stop) {
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  if (const int rc = start(); rc != Ok) return rc;
+  int sig = 0;
+  sigwait(&set, &sig);
+  stop();
+  return Ok;
+}
+
+std::function<void(const std::string&)> stdout_line_printer() {
+  auto mutex = std::make_shared<std::mutex>();
+  return [mutex](const std::string& line) {
+    std::lock_guard lock(*mutex);
+    std::fputs((line + "\n").c_str(), stdout);
+    std::fflush(stdout);
+  };
 }
 
 TerminalProgress::TerminalProgress() : tty_(isatty(STDERR_FILENO) != 0) {

@@ -35,6 +35,15 @@ struct CommandRegistration {
 /// The registered adders, sorted by command name.
 std::vector<CommandAdder> registered_commands();
 
+/// Runs a long-lived service (a simulated printer) until SIGINT or SIGTERM. SIGINT and SIGTERM
+/// are blocked first, so that threads `start` creates inherit the mask and only the waiting thread
+/// sees them; then `start` runs: a non-zero result is returned at once (its exit code). Otherwise
+/// this waits for one of the two signals, runs `stop` and returns Ok.
+int run_until_signal(const std::function<int()>& start, const std::function<void()>& stop);
+/// A callback that prints each value on its own line on stdout and flushes (pty paths, for scripts
+/// that read them). Thread-safe.
+std::function<void(const std::string&)> stdout_line_printer();
+
 /// A progress bar on stderr when it is a terminal; silent otherwise. Cancelled by SIGINT.
 class TerminalProgress final : public core::Progress {
  public:

@@ -585,7 +585,9 @@ void HostProtocol::handle(const Response& r, double now_s) {
 
 double HostProtocol::ok_timeout_s() const {
   double t = busy_seen_ ? params_.busy_timeout_s : params_.comm_timeout_s;
-  t = std::max(t, params_.temperature_interval_s + 1.0);
+  // Reports (or polls) every interval: the timeout is at least one interval plus a margin. With
+  // reports off (0) there is nothing to wait for, so no floor.
+  if (params_.temperature_interval_s > 0) t = std::max(t, params_.temperature_interval_s + 1.0);
   if (!busy_seen_) {
     double extra = 0;
     bool long_running = false;

@@ -29,6 +29,7 @@ void describe(SessionParams& p, core::FieldVisitor& v) {
   v.object("protocol", [&](core::FieldVisitor& t) { describe(p.protocol, t); });
   v.field("handshake_timeout_s", p.handshake_timeout_s, {1, 120});
   v.field("hello_interval_s", p.hello_interval_s, {0.1, 10});
+  v.field("hello_settle_s", p.hello_settle_s, {0.01, 5});
   std::string transcript = p.transcript_path.string();
   v.field("transcript_path", transcript);
   p.transcript_path = transcript;
@@ -379,7 +380,7 @@ struct PrinterSession::Impl {
     }
     // Let the oks of earlier hellos arrive before numbering starts, so none is taken for the
     // ok of a numbered line.
-    const double settle_until = std::min(deadline, now() + 0.3);
+    const double settle_until = std::min(deadline, now() + params.hello_settle_s);
     for (double t = now(); t < settle_until; t = now()) {
       auto got = transport->read(rx_buffer.data(), rx_buffer.size(), std::min(0.1, settle_until - t));
       if (!got) return tl::unexpected(got.error());

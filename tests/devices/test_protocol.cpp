@@ -329,6 +329,23 @@ TEST_CASE("F11/F12: a lost ok is recovered with a numbered M105", "[devices][pro
   CHECK(s.wire.back().line == 3);
 }
 
+TEST_CASE("without temperature reports the ok timeout has no interval floor", "[devices][protocol][timeout]") {
+  ProtocolParams q = fast_timeouts();
+  q.comm_timeout_s = 0.3;  // reports off (interval 0): 0.3 s, not interval + 1 s
+  Script s(q);
+  s.connect(false);
+  s.enqueue_moves(2);
+  s.p.set_printing(true);
+  s.flush();
+  s.advance(0.25);
+  CHECK(s.flush().empty());
+  s.advance(0.1);
+  auto probe = s.flush();
+  REQUIRE(probe.size() == 1);
+  CHECK(probe[0] == "N2 M105*37\n");
+  CHECK(s.p.stats().timeouts == 1);
+}
+
 TEST_CASE("F13: a lost ok during a resend re-sends the same line", "[devices][protocol][timeout]") {
   Script s(fast_timeouts());
   s.connect(false);

@@ -95,6 +95,7 @@ core::Result<std::unique_ptr<Rig>> start_rig(const RigOptions& o) {
   hp.protocol.long_command_timeout_s = 30;
   hp.handshake_timeout_s = 10;
   hp.hello_interval_s = 0.5;
+  hp.hello_settle_s = o.hello_settle_s;
   // Debugging aid: MOLDCELL_E2E_TRANSCRIPT=/tmp/t.log appends every session's wire transcript.
   if (const char* t = std::getenv("MOLDCELL_E2E_TRANSCRIPT")) hp.transcript_path = t;
   auto h = devices::PrinterSession::open(hp);

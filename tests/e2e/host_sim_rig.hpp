@@ -25,16 +25,20 @@ struct RigOptions {
   bool advanced_ok = true;
   bool pace_baud = false;
   int baud = 250000;
-  double time_scale = 1000;
+  /// Simulated seconds per wall second: fast enough that motion never limits an unpaced test.
+  double time_scale = 20000;
   sim::Dialect dialect{};
   double comm_timeout_s = 1;      ///< host ok timeout (short: the sim does not sleep)
   double busy_timeout_s = 0.5;
+  /// Host: how long the handshake lets late oks of earlier hellos arrive (the unpaced simulator
+  /// answers in microseconds).
+  double hello_settle_s = 0.05;
   bool use_link = false;          ///< connect through SimParams::link_path (disconnect tests)
   std::uint64_t seed = 7;
   int rx_buffer_bytes = 128;
   int command_buffer_lines = 4;
-  /// Host temperature interval (M155 S<n> autoreport, in the simulator's clock). At 1000x a
-  /// 1 s autoreport is a line per wall millisecond, which floods a paced link: 0 turns it off.
+  /// Host temperature interval (M155 S<n> autoreport, in the simulator's clock). At 20000x a
+  /// 1 s autoreport is 20 lines per wall millisecond, which floods a paced link: 0 turns it off.
   double temperature_interval_s = 0.5;
 };
 

@@ -1,7 +1,11 @@
 // Host against the simulator over a real pty: every fault class of the reference's catalogue
 // (shared/reference/host-protocol.md §5), and the print record compared with the file.
-// The simulator runs unpaced (pace_baud = false) with its clock 1000x faster than wall time,
-// so these are logic tests; throughput is measured in bench/stream.
+// The simulator runs unpaced (pace_baud = false) with its clock RigOptions::time_scale (20000x)
+// faster than wall time, so these are logic tests; throughput is measured in bench/stream.
+// Durations a test needs on the wall are written as wall seconds times the time scale, and the
+// host's timeouts are set through its params (never slept out): a case about lost lines or a
+// silent printer runs with short timeouts and no temperature reports, whose interval would
+// otherwise set the ok-timeout floor (interval + 1 s).
 
 #include <algorithm>
 #include <atomic>
@@ -41,6 +45,14 @@ class AckLog final : public JobObserver {
   JobProgress last_progress;
   std::function<void(std::size_t)> on_ack;
 };
+
+/// Short host timeouts for a case that waits out timeouts: 0.3 s without temperature reports.
+RigOptions quick_timeouts(RigOptions o) {
+  o.temperature_interval_s = 0;
+  o.comm_timeout_s = 0.3;
+  o.busy_timeout_s = 0.3;
+  return o;
+}
 
 JobParams job_of(const GcodeCommands& program, std::size_t first = 0) {
   JobParams j;
@@ -122,7 +134,8 @@ TEST_CASE("F2 F3: lost lines, with lines in flight, rewind once per loss", "[e2e
   CHECK(r.stats.resends_requested > 0);
   o.advanced_ok = false;  // each loss costs an ok timeout here (nothing follows the lost line)
   o.faults = "drop_line=0.002";
-  print_exactly(o);
+  auto p = print_exactly(quick_timeouts(o));
+  CHECK(p.stats.timeouts > 0);
 }
 
 TEST_CASE("F4 F6 F7: resend dialects (no ok after Resend, repeated Resend, Teacup rs)", "[e2e][fault][dialect]") {
@@ -174,15 +187,15 @@ TEST_CASE("F11 F12 F13: lost oks are recovered without loss or duplication", "[e
 TEST_CASE("F14: a printer gone silent fails the job with a timeout", "[e2e][fault]") {
   RigOptions o;
   o.faults = "awol@1500";
-  auto r = fails_cleanly(o, core::ErrorCode::Timeout, "Too many consecutive timeouts");
+  auto r = fails_cleanly(quick_timeouts(o), core::ErrorCode::Timeout, "Too many consecutive timeouts");
   CHECK(r.next_index < 1500);
 }
 
 TEST_CASE("F15 F16: stalls, with and without busy keepalives, are survived", "[e2e][fault]") {
-  RigOptions o;
-  // Simulated seconds at 1000x: 0.5 s of silence (below the 1.5 s ok timeout), then 3 s (two
-  // timeouts, each answered with a numbered M105, then the printer comes back).
-  o.faults = "stall@800:500,stall@2000:3000";
+  RigOptions o = quick_timeouts({});
+  // 0.1 s of silence on the wall (below the 0.3 s ok timeout), then 0.8 s (two timeouts, each
+  // answered with a numbered M105, then the printer comes back).
+  o.faults = fmt::format("stall@800:{},stall@2000:{}", 0.1 * o.time_scale, 0.8 * o.time_scale);
   auto r = print_exactly(o);
   CHECK(r.stats.timeouts >= 1);
   CHECK(r.stats.busy_lines > 0);  // M109/M190/G28 blocked with keepalives, no false timeout
@@ -253,8 +266,8 @@ TEST_CASE("F22: reset on open and a bootloader that eats the first hellos", "[e2
   o.busy_timeout_s = 3;
   auto rig = start_rig(o);
   REQUIRE(rig);  // the handshake got through the 1.5 s of discarded hellos
-  GcodeCommands program;
-  for (int i = 0; i < 200; ++i) program.commands.push_back(fmt::format("G1 X{} Y{} F12000", 10 + i % 50, 10 + i % 7));
+  GcodeCommands program;  // a few short moves: at 1x they take real time
+  for (int i = 0; i < 30; ++i) program.commands.push_back(fmt::format("G1 X{} Y{} F12000", 10 + i % 5, 10 + i % 7));
   program.source_lines.assign(program.commands.size(), 1);
   AckLog log;
   JobResult r = (*rig)->host->stream(job_of(program), log);
@@ -272,7 +285,7 @@ TEST_CASE("F23 F26: garbage, glued oks, NULs and Latin-1 noise", "[e2e][fault]")
 
 TEST_CASE("F24: USB disconnect fails fast; the job resumes on the new tty", "[e2e][fault]") {
   RigOptions o;
-  o.faults = "disconnect@1500:500";  // 0.5 s of wall time at 1000x
+  o.faults = fmt::format("disconnect@1500:{}", 0.5 * o.time_scale);  // away for 0.5 s of wall time
   o.use_link = true;
   auto rig = start_rig(o);
   REQUIRE(rig);

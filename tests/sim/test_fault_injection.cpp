@@ -55,10 +55,13 @@ TEST_CASE("recoverable faults: the record still equals the program", "[sim][faul
   for (const auto& [name, spec] : cases) {
     DYNAMIC_SECTION(name) {
       SimParams p = fast_params();
+      p.time_scale = 10000;  // heating and motion take milliseconds
       p.faults = *parse_faults(spec);
       p.seed = 7;
       SimFixture sim(p);
-      const StreamResult r = stream(*sim.client, program);
+      // A lost line or ok costs one tickle: a short one keeps the case quick (the unpaced printer
+      // answers in microseconds).
+      const StreamResult r = stream(*sim.client, program, {.tickle_s = 0.05, .resend_ok_s = 0.05, .limit_s = 60});
       REQUIRE(r.completed);
       const PrintRecord rec = sim.printer->record();
       CHECK(injected(rec, name) >= 1);

@@ -191,41 +191,90 @@ TEST_CASE("simulated time agrees with the reference under other limits and relat
   CHECK(s.dwell_time_s == Approx(0.1));
 }
 
+namespace {
+
+/// `moldcell sim ARGS...` with its stdout on a pipe; the first line it prints is the pty path.
+struct SimProcess {
+  pid_t pid = -1;
+  int out = -1;
+  std::string path;
+  explicit SimProcess(std::vector<std::string> args) {
+    int fds[2];
+    REQUIRE(::pipe(fds) == 0);
+    pid = ::fork();
+    REQUIRE(pid >= 0);
+    if (pid == 0) {
+      ::dup2(fds[1], 1);
+      ::close(fds[0]);
+      std::vector<char*> argv{const_cast<char*>(MOLDCELL_BINARY), const_cast<char*>("sim")};
+      for (auto& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      ::execv(MOLDCELL_BINARY, argv.data());
+      ::_exit(127);
+    }
+    ::close(fds[1]);
+    out = fds[0];
+    char c;
+    while (::read(out, &c, 1) == 1 && c != '\n') path += c;
+  }
+  /// SIGTERM; the exit status.
+  int stop() {
+    ::kill(pid, SIGTERM);
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    pid = -1;
+    return status;
+  }
+  ~SimProcess() {
+    if (pid > 0) stop();
+    if (out >= 0) ::close(out);
+  }
+};
+
+}  // namespace
+
 TEST_CASE("moldcell sim prints the pty path, serves it, and writes the record on SIGTERM", "[sim][cli][pty]") {
   const auto record_path =
       std::filesystem::temp_directory_path() / ("moldcell-sim-cli-" + std::to_string(::getpid()) + ".jsonl");
   std::filesystem::remove(record_path);
-  int out[2];
-  REQUIRE(::pipe(out) == 0);
-  const pid_t pid = ::fork();
-  REQUIRE(pid >= 0);
-  if (pid == 0) {
-    ::dup2(out[1], 1);
-    ::close(out[0]);
-    ::execl(MOLDCELL_BINARY, MOLDCELL_BINARY, "sim", "--no-pace", "--time-scale", "1000", "--record",
-            record_path.c_str(), static_cast<char*>(nullptr));
-    ::_exit(127);
-  }
-  ::close(out[1]);
-  std::string path;
-  char c;
-  while (::read(out[0], &c, 1) == 1 && c != '\n') path += c;
-  REQUIRE(starts_with(path, "/dev/pts/"));
+  SimProcess sim({"--no-pace", "--time-scale", "1000", "--record", record_path.string()});
+  REQUIRE(starts_with(sim.path, "/dev/pts/"));
   {
-    PtyClient client(path);
+    PtyClient client(sim.path);
     REQUIRE(client.is_open());
     REQUIRE(handshake(client));
     client.send(1, "G92 E0");
     REQUIRE(client.wait_for([](const std::string& l) { return starts_with(l, "ok N1"); }, 10));
   }
-  ::kill(pid, SIGTERM);
-  int status = 0;
-  ::waitpid(pid, &status, 0);
-  ::close(out[0]);
+  const int status = sim.stop();
   CHECK(WIFEXITED(status));
   CHECK(WEXITSTATUS(status) == 0);
   const std::string record = read_file(record_path.string());
   CHECK(record.find("{\"cmd\":\"G92 E0\"}") != std::string::npos);
   CHECK(record.find("\"summary\"") != std::string::npos);
   std::filesystem::remove(record_path);
+}
+
+TEST_CASE("moldcell sim --no-reset-on-open: the board keeps its line counter across host connections",
+          "[sim][cli][pty]") {
+  SimProcess sim({"--no-pace", "--time-scale", "1000", "--no-reset-on-open"});
+  REQUIRE(starts_with(sim.path, "/dev/pts/"));
+  {
+    PtyClient client(sim.path);
+    REQUIRE(client.is_open());
+    client.send(0, "M110 N0");  // no banner to wait for: it booted before anyone listened
+    REQUIRE(client.wait_for([](const std::string& l) { return starts_with(l, "ok"); }, 10));
+    client.send(1, "G92 E0");
+    REQUIRE(client.wait_for([](const std::string& l) { return starts_with(l, "ok N1"); }, 10));
+  }
+  PtyClient again(sim.path);
+  REQUIRE(again.is_open());
+  // A reboot would have reset the counter to 0 (N2 then gets a line-number error and Resend: 1).
+  again.send(2, "G92 E1");
+  std::vector<std::string> seen;
+  REQUIRE(again.wait_for([](const std::string& l) { return starts_with(l, "ok N2"); }, 10, &seen));
+  for (const auto& l : seen) CHECK_FALSE(starts_with(l, "start"));
+  const int status = sim.stop();
+  CHECK(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
 }

@@ -100,7 +100,7 @@ struct ProtocolParams {
   /// waits for its ok without keepalives, s (a G4 adds its dwell). Range 1..86400; default 900.
   double long_command_timeout_s = 900;
   /// Interval of temperature autoreports/polls, s: the effective timeout is at least this + 1 s.
-  /// Range 0..60; default 2.
+  /// 0 turns reports and polls off (and the floor with them). Range 0..60; default 2.
   double temperature_interval_s = 2;
   /// Consecutive timeouts after which the link is declared dead, while printing / idle.
   /// Range 1..100; defaults 5 / 2.

@@ -21,16 +21,28 @@ namespace moldcell::devices {
 
 struct SessionParams {
   /// The link (port spec, DTR/RTS, reset delay). `transport.baud` 0 means `profile.baud`.
-  TransportParams transport{.port = {}, .baud = 0};
+  TransportParams transport = [] {
+    TransportParams t;
+    t.baud = 0;
+    return t;
+  }();
   /// The printer: baud, RX buffer and BUFSIZE (for the send window), bed size (parking).
   core::PrinterProfile profile;
   /// Protocol timing and window. rx_buffer_bytes / command_buffer_lines 0 mean the profile's.
-  ProtocolParams protocol{.rx_buffer_bytes = 0, .command_buffer_lines = 0};
+  ProtocolParams protocol = [] {
+    ProtocolParams q;
+    q.rx_buffer_bytes = 0;
+    q.command_buffer_lines = 0;
+    return q;
+  }();
   /// Time for the whole handshake (hello until the M115 reply ends), s. Range 1..120; default 10.
   double handshake_timeout_s = 10;
   /// Hello (`N0 M110 N0`) repeat interval while the printer is silent (a resetting board eats
   /// the first ones), s. Range 0.1..10; default 1.
   double hello_interval_s = 1;
+  /// After the first ok, how long late oks of earlier hellos may take to arrive before numbering
+  /// starts (the settling ends earlier after 0.1 s of silence), s. Range 0.01..5; default 0.3.
+  double hello_settle_s = 0.3;
   /// Append every line sent and received, with a time stamp, to this file. Default empty (none).
   std::filesystem::path transcript_path;
   /// Pause: lift Z by this much, mm (clamped to the profile's max_z_mm). Range 0..100; default 10.
