@@ -354,6 +354,7 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
   j["completion"] = {{"paper_additional_edges", c.paper_edges},
                      {"paper_additional_patches", c.paper_patches},
                      {"paper_additional_area_mm2_est", c.paper_area_mm2},
+                     {"paper_patch_area_rel", c.patch_area_rel},
                      {"pruned_edges", c.pruned_edges},
                      {"pruned_patches", c.pruned_patches},
                      {"pruned_area_mm2_est", c.pruned_area_mm2},

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <numeric>
 #include <queue>
@@ -215,6 +216,8 @@ PruneResult prune_small_patches(const std::vector<std::array<std::uint32_t, 6>>&
   out.patches = static_cast<std::size_t>(np);
   std::vector<double> area(np, 0.0);
   for (std::size_t i = 0; i < edge_of.size(); ++i) area[patch[i]] += edge_area[edge_of[i]];
+  out.patch_area_mm2 = area;
+  std::sort(out.patch_area_mm2.begin(), out.patch_area_mm2.end(), std::greater<>());
   for (int k = 0; k < np; ++k) {
     out.area_mm2 += area[k];
     if (area[k] < min_area_mm2) ++out.pruned_patches, out.pruned_area_mm2 += area[k];
@@ -322,6 +325,7 @@ Completion complete_cut_layout(const CutVolume& cv, std::span<const double> prio
   s.paper_edges = pruned.edges;
   s.paper_patches = pruned.patches;
   s.paper_area_mm2 = pruned.area_mm2;
+  for (double a : pruned.patch_area_mm2) s.patch_area_rel.push_back(object_area_mm2 > 0 ? a / object_area_mm2 : 0.0);
   s.pruned_edges = pruned.pruned_edges;
   s.pruned_patches = pruned.pruned_patches;
   s.pruned_area_mm2 = pruned.pruned_area_mm2;

@@ -35,6 +35,7 @@ std::vector<double> edge_dual_area(const TetVolume& volume, const EdgeGraph& gra
 struct PruneResult {
   std::size_t patches = 0, edges = 0;
   double area_mm2 = 0;
+  std::vector<double> patch_area_mm2;  ///< largest first
   std::size_t pruned_patches = 0, pruned_edges = 0;
   double pruned_area_mm2 = 0;
 };
