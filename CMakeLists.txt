@@ -26,13 +26,18 @@ endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(MoldcellDeps)
+include(MoldcellModules)
 
 set(MOLDCELL_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH "The shared/ folder (test models)")
 set(MOLDCELL_MODELS_DIR "${MOLDCELL_SHARED_DIR}/models")
 
-# One library per module folder (DESIGN.md); each is added once it has code.
+# One library per module folder (DESIGN.md); each is added once it has code. A narrower list
+# builds less: the sanitizer stage of `make test` builds core alone. The subcommands and tests
+# of modules left out are left out too.
+set(MOLDCELL_MODULES "core;planner;fabrication;devices;sim" CACHE STRING "Modules to build (core is always built)")
 foreach(module core planner fabrication devices sim)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+  if((module STREQUAL "core" OR module IN_LIST MOLDCELL_MODULES) AND
+     EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()
 endforeach()

@@ -1,4 +1,13 @@
-# Benchmarks print their figures; they are not timed tests. One sub-folder per benchmark.
+# Benchmarks print their figures; they are not timed tests. One sub-folder per benchmark. They
+# measure the modules together, so a build with a narrowed MOLDCELL_MODULES leaves them out.
+foreach(module planner fabrication devices sim)
+  if(EXISTS ${PROJECT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    moldcell_modules_built(built ${module})
+    if(NOT built)
+      return()
+    endif()
+  endif()
+endforeach()
 file(GLOB bench_dirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(dir ${bench_dirs})
   if(IS_DIRECTORY ${dir} AND EXISTS ${dir}/CMakeLists.txt)

@@ -12,7 +12,13 @@ target_compile_definitions(moldcell_test_main PUBLIC
 set(MOLDCELL_TEST_MODULES "core;planner;fabrication;devices;sim;e2e" CACHE STRING
   "Test folders to build (all by default; narrow it to iterate on one module)")
 foreach(module ${MOLDCELL_TEST_MODULES})
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+  # e2e puts the host (devices) against the simulator (sim); the others test their module.
+  set(needs ${module})
+  if(module STREQUAL "e2e")
+    set(needs devices sim)
+  endif()
+  moldcell_modules_built(testable ${needs})
+  if(testable AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()
 endforeach()

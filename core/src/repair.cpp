@@ -144,40 +144,41 @@ Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, std::
   if (sm.number_of_faces() != faces_pre)
     actions.push_back(fmt::format("collapsed {} zero-area faces", faces_pre - sm.number_of_faces()));
 
-  // Holes: filled when small in edges and in area (the area a flat patch across the loop would
-  // have, |sum p_i x p_i+1| / 2, against the whole surface); larger ones mean a sheet, not a solid.
+  // Holes: filled when small in edges and in area (the minimal patch across the loop against the
+  // whole surface, as validation judges it); larger ones mean a sheet, not a solid.
   std::vector<SurfaceMesh::Halfedge_index> cycles;
   PMP::extract_boundary_cycles(sm, std::back_inserter(cycles));
   const double total_area = PMP::area(sm);
   std::size_t filled = 0, added = 0, too_large = 0;
   double largest_fraction = 0;
-  std::size_t largest_edges = 0;
+  std::size_t longest_edges = 0;
   for (auto h : cycles) {
     std::vector<Vec3> loop;
     for (auto hh : CGAL::halfedges_around_face(h, sm)) {
       const auto& p = sm.point(sm.source(hh));
       loop.push_back({p.x(), p.y(), p.z()});
     }
-    const double fraction = detail::loop_vector_area(loop) / std::max(total_area, 1e-300);
-    if (loop.size() > static_cast<std::size_t>(params.max_hole_edges) || fraction > params.max_hole_area_rel) {
+    auto refuse = [&](double fraction) {
       ++too_large;
-      if (fraction > largest_fraction) {
-        largest_fraction = fraction;
-        largest_edges = loop.size();
-      }
+      largest_fraction = std::max(largest_fraction, fraction);
+      longest_edges = std::max(longest_edges, loop.size());
+    };
+    if (loop.size() > static_cast<std::size_t>(params.max_hole_edges)) {
+      refuse(0);
+      continue;
+    }
+    const double fraction = detail::hole_patch_area(loop) / std::max(total_area, 1e-300);
+    if (fraction > params.max_hole_area_rel) {
+      refuse(fraction);
       continue;
     }
     std::vector<SurfaceMesh::Face_index> new_faces;
     std::vector<SurfaceMesh::Vertex_index> new_vertices;
     PMP::triangulate_and_refine_hole(sm, h, std::back_inserter(new_faces), std::back_inserter(new_vertices));
-    // A loop that winds around a corner has a small flat area but a large patch: measure it.
+    // Refinement flips edges and so moves the patch a little: judge what was actually added.
     const double patch_fraction = PMP::area(new_faces, sm) / std::max(total_area, 1e-300);
     if (patch_fraction > params.max_hole_area_rel) {
-      ++too_large;
-      if (patch_fraction > largest_fraction) {
-        largest_fraction = patch_fraction;
-        largest_edges = loop.size();
-      }
+      refuse(patch_fraction);
       continue;
     }
     ++filled;
@@ -186,9 +187,11 @@ Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, std::
   if (filled > 0) actions.push_back(fmt::format("filled {} holes with {} triangles", filled, added));
   if (too_large > 0)
     return fail(ErrorCode::Unrepairable,
-                fmt::format("open surface, not a solid: {} hole{} too large to fill (the largest has {} edges and "
-                            "would cover {:.0f}% of the surface); close it in a modelling tool",
-                            too_large, too_large == 1 ? " is" : "s are", largest_edges, 100 * largest_fraction));
+                fmt::format("open surface, not a solid: {} hole{} too large to fill (the longest has {} edges, "
+                            "limit {}; the largest patch would cover {:.0f}% of the surface, limit {:.0f}%); close "
+                            "it in a modelling tool",
+                            too_large, too_large == 1 ? " is" : "s are", longest_edges, params.max_hole_edges,
+                            100 * largest_fraction, 100 * params.max_hole_area_rel));
 
   if (CGAL::is_closed(sm)) {
     const bool was_outward = PMP::is_outward_oriented(sm);
@@ -236,6 +239,37 @@ std::string remaining_problems(const MeshReport& r) {
 }
 
 }  // namespace
+
+namespace detail {
+
+double hole_patch_area(const std::vector<Vec3>& loop) {
+  std::vector<Point> polyline;
+  polyline.reserve(loop.size());
+  for (const auto& p : loop) polyline.emplace_back(p.x, p.y, p.z);
+  std::vector<CGAL::Triple<int, int, int>> patch;
+  PMP::triangulate_hole_polyline(polyline, std::back_inserter(patch));
+  auto area = [&](std::size_t a, std::size_t b, std::size_t c) {
+    return norm(cross(loop[b] - loop[a], loop[c] - loop[a])) / 2;
+  };
+  double total = 0;
+  if (!patch.empty()) {
+    for (const auto& t : patch)
+      total += area(static_cast<std::size_t>(t.first), static_cast<std::size_t>(t.second),
+                    static_cast<std::size_t>(t.third));
+    return total;
+  }
+  // No triangulation (a degenerate loop): a fan from the centroid bounds the patch from above.
+  Vec3 centre{};
+  for (const auto& p : loop) centre += p;
+  centre = centre * (1.0 / static_cast<double>(loop.size()));
+  for (std::size_t i = 0; i < loop.size(); ++i) {
+    const Vec3 a = loop[i] - centre, b = loop[(i + 1) % loop.size()] - centre;
+    total += norm(cross(a, b)) / 2;
+  }
+  return total;
+}
+
+}  // namespace detail
 
 Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progress* progress) {
   auto log = logger("core");

@@ -149,10 +149,4 @@ std::vector<std::uint32_t> face_components(std::size_t face_count, const EdgeTab
   return id;
 }
 
-double loop_vector_area(const std::vector<Vec3>& loop) {
-  Vec3 sum{};
-  for (std::size_t i = 0; i < loop.size(); ++i) sum += cross(loop[i], loop[(i + 1) % loop.size()]);
-  return norm(sum) / 2;
-}
-
 }  // namespace moldcell::core::detail

@@ -36,8 +36,10 @@ std::vector<std::vector<std::uint32_t>> boundary_loops(const EdgeTable& edges);
 /// Component id per face, faces connected when they share an edge (faces in no edge get their own id).
 std::vector<std::uint32_t> face_components(std::size_t face_count, const EdgeTable& edges);
 
-/// Area of the flat patch spanning a closed polygon: |Σ p_i × p_i+1| / 2 (mm²).
-double loop_vector_area(const std::vector<Vec3>& loop);
+/// Area (mm²) of the patch hole filling would span across a closed boundary loop: CGAL's
+/// minimal triangulation of the polyline, as repair fills it (implemented in repair.cpp, so
+/// validation and repair judge a hole by the same number).
+double hole_patch_area(const std::vector<Vec3>& loop);
 
 /// Union–find with path halving.
 class DisjointSets {

@@ -113,11 +113,13 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
     double perimeter = 0;
     for (std::size_t i = 0; i < loop.size(); ++i)
       perimeter += norm(hole_mesh->vertices[loop[(i + 1) % loop.size()]] - hole_mesh->vertices[loop[i]]);
-    std::vector<Vec3> points;
-    for (auto v : loop) points.push_back(hole_mesh->vertices[v]);
     r.largest_hole_edges = std::max(r.largest_hole_edges, loop.size());
     r.largest_hole_perimeter_mm = std::max(r.largest_hole_perimeter_mm, perimeter);
-    r.largest_hole_area_mm2 = std::max(r.largest_hole_area_mm2, detail::loop_vector_area(points));
+    // Loops repair would refuse for their length alone need no patch.
+    if (loop.size() > static_cast<std::size_t>(params.max_hole_edges)) continue;
+    std::vector<Vec3> points;
+    for (auto v : loop) points.push_back(hole_mesh->vertices[v]);
+    r.largest_hole_area_mm2 = std::max(r.largest_hole_area_mm2, detail::hole_patch_area(points));
   }
 
   r.closed = r.boundary_edges == 0 && r.nonmanifold_edges == 0 && r.degenerate_repeated == 0;
@@ -211,7 +213,7 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
 
   // Verdict, most serious problem first.
   const bool holes_small = r.largest_hole_edges <= static_cast<std::size_t>(params.max_hole_edges) &&
-                           r.largest_hole_area_mm2 <= params.max_hole_area_rel * (r.area_mm2 + r.largest_hole_area_mm2);
+                           r.largest_hole_area_mm2 <= params.max_hole_area_rel * r.area_mm2;
   const bool flawless = r.closed && r.manifold && r.outward && r.degenerate_repeated == 0 &&
                         r.degenerate_zero_area == 0 && r.duplicate_faces == 0 && r.self_intersecting_pairs <= 0 &&
                         r.internal_voids == 0;
@@ -243,10 +245,13 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
                            r.shells.size() == 1 ? "" : "s");
   } else if (r.boundary_edges > 0 && !holes_small) {
     r.verdict = Verdict::Rejected;
-    r.reason = fmt::format(
-        "open surface, not a solid: {} boundary loops, the largest with {} edges and {:.1f} mm long, too large to "
-        "fill; close it in a modelling tool",
-        r.boundary_loops, r.largest_hole_edges, r.largest_hole_perimeter_mm);
+    const auto too_big =
+        r.largest_hole_edges > static_cast<std::size_t>(params.max_hole_edges)
+            ? fmt::format("the longest has {} edges (limit {})", r.largest_hole_edges, params.max_hole_edges)
+            : fmt::format("the largest would need a patch of {:.0f}% of the surface (limit {:.0f}%)",
+                          100 * r.largest_hole_area_mm2 / std::max(r.area_mm2, 1e-300), 100 * params.max_hole_area_rel);
+    r.reason = fmt::format("open surface, not a solid: {} boundary loop{}, {}; close it in a modelling tool",
+                           r.boundary_loops, r.boundary_loops == 1 ? "" : "s", too_big);
   } else {
     r.verdict = Verdict::Repairable;
     r.reason = fmt::format("{}; run `moldcell repair` (or --repair)", fmt::join(problems, ", "));

@@ -52,37 +52,38 @@ std::size_t lines(const std::string& s) { return static_cast<std::size_t>(std::c
 
 struct Expectation {
   const char* file;
-  int inspect_exit;  ///< 0: inspected (ready/repairable), 2: unreadable or rejected
-  int repair_exit;   ///< 0: repaired into a valid solid, 2: refused
+  int inspect_exit;     ///< 0: ready or repairable, 2: unreadable or rejected
+  const char* verdict;  ///< what inspect concludes ("" when unreadable)
+  int repair_exit;      ///< 0: repaired into a valid solid, 2: refused
 };
 
 const Expectation corpus[] = {
-    {"bad/ascii_nan.stl", 0, 0},
-    {"bad/binary_header_starts_with_solid.stl", 0, 0},
-    {"bad/binary_nan_inf.stl", 0, 2},
-    {"bad/degenerate_triangles.stl", 0, 0},
-    {"bad/empty.stl", 2, 2},
-    {"bad/flipped_normals_all.stl", 0, 0},
-    {"bad/flipped_normals_some.stl", 0, 0},
-    {"bad/header_count_4billion.stl", 0, 0},
-    {"bad/header_count_too_large.stl", 0, 0},
-    {"bad/header_count_too_small.stl", 0, 0},
-    {"bad/nonmanifold_edge.stl", 0, 0},
-    {"bad/nonmanifold_fin.stl", 0, 0},
-    {"bad/nonmanifold_vertex.stl", 0, 0},
-    {"bad/obj_index_out_of_range.obj", 2, 2},
-    {"bad/open_hole.stl", 0, 0},
-    {"bad/self_intersecting_shells.stl", 0, 0},
-    {"bad/self_intersecting_single_shell.stl", 0, 0},
-    {"bad/stored_normals_wrong.stl", 0, 0},
-    {"bad/truncated_binary.stl", 2, 2},
-    {"bad/real/teapot.obj", 0, 0},
-    {"bad/real/thingi10k_138201.stl", 0, 0},
-    {"bad/real/thingi10k_138207.stl", 0, 0},
-    {"bad/real/thingi10k_37863.stl", 0, 0},
-    {"bad/real/thingi10k_40921.stl", 0, 0},
-    {"bad/real/thingi10k_52863.stl", 0, 0},
-    {"bad/real/thingi10k_73342.stl", 0, 0},
+    {"bad/ascii_nan.stl", 0, "repairable", 0},
+    {"bad/binary_header_starts_with_solid.stl", 0, "ready to mold", 0},
+    {"bad/binary_nan_inf.stl", 2, "rejected", 2},
+    {"bad/degenerate_triangles.stl", 0, "repairable", 0},
+    {"bad/empty.stl", 2, "", 2},
+    {"bad/flipped_normals_all.stl", 0, "repairable", 0},
+    {"bad/flipped_normals_some.stl", 0, "repairable", 0},
+    {"bad/header_count_4billion.stl", 0, "ready to mold", 0},
+    {"bad/header_count_too_large.stl", 0, "ready to mold", 0},
+    {"bad/header_count_too_small.stl", 0, "repairable", 0},
+    {"bad/nonmanifold_edge.stl", 0, "repairable", 0},
+    {"bad/nonmanifold_fin.stl", 0, "repairable", 0},
+    {"bad/nonmanifold_vertex.stl", 0, "repairable", 0},
+    {"bad/obj_index_out_of_range.obj", 2, "", 2},
+    {"bad/open_hole.stl", 0, "repairable", 0},
+    {"bad/self_intersecting_shells.stl", 0, "repairable", 0},
+    {"bad/self_intersecting_single_shell.stl", 0, "repairable", 0},
+    {"bad/stored_normals_wrong.stl", 0, "ready to mold", 0},
+    {"bad/truncated_binary.stl", 2, "", 2},
+    {"bad/real/teapot.obj", 0, "repairable", 0},
+    {"bad/real/thingi10k_138201.stl", 0, "repairable", 0},
+    {"bad/real/thingi10k_138207.stl", 0, "repairable", 0},
+    {"bad/real/thingi10k_37863.stl", 0, "repairable", 0},
+    {"bad/real/thingi10k_40921.stl", 0, "repairable", 0},
+    {"bad/real/thingi10k_52863.stl", 0, "repairable", 0},
+    {"bad/real/thingi10k_73342.stl", 0, "repairable", 0},
 };
 
 }  // namespace
@@ -95,20 +96,29 @@ TEST_CASE("the expectation table covers the whole broken-file corpus", "[cli][co
       if (f.is_regular_file()) CHECK(listed.count(std::string(dir) + "/" + f.path().filename().string()) == 1);
 }
 
+TEST_CASE("inspect's verdict predicts what repair does", "[cli][corpus]") {
+  // The table is the contract: a file called repairable is repaired, a rejected one refused.
+  for (const auto& e : corpus) {
+    INFO(e.file);
+    const std::string verdict = e.verdict;
+    if (verdict == "ready to mold" || verdict == "repairable") CHECK((e.inspect_exit == 0 && e.repair_exit == 0));
+    if (verdict == "rejected" || verdict.empty()) CHECK((e.inspect_exit == 2 && e.repair_exit == 2));
+  }
+}
+
 TEST_CASE("inspect on every broken file: a report or one line on stderr, the right exit code", "[cli][corpus]") {
   for (const auto& e : corpus) {
     INFO(e.file);
     const auto r = run_cli("inspect " + test::model(e.file).string());
     INFO(r.err);
     CHECK(r.exit_code == e.inspect_exit);
-    if (e.inspect_exit == 0) {
-      CHECK_THAT(r.out, Catch::Contains("verdict"));
+    if (*e.verdict) {
+      CHECK_THAT(r.out, Catch::Contains(std::string("verdict              ") + e.verdict + ":"));
       CHECK(r.err.empty());
-    } else if (r.out.empty()) {
+    } else {
+      CHECK(r.out.empty());
       CHECK(lines(r.err) == 1);
       CHECK_THAT(r.err, Catch::StartsWith("moldcell: ") && Catch::Contains(e.file));
-    } else {
-      CHECK_THAT(r.out, Catch::Contains("rejected"));
     }
   }
 }

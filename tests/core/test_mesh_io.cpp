@@ -4,6 +4,9 @@
 #include <cstring>
 #include <fstream>
 
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include <moldcell/core/mesh_io.hpp>
@@ -149,6 +152,32 @@ TEST_CASE("binary STL header counts are checked against the file size", "[io]") 
     REQUIRE(r->warnings.size() == 1);
     CHECK_THAT(r->warnings[0], Catch::Contains("4294967295"));
   }
+#if !defined(__SANITIZE_ADDRESS__)  // ASan reserves terabytes of shadow memory up front
+  SECTION("4 billion triangles declared: the read fits in 256 MB more address space") {
+    // In a child whose address space may grow by 256 MB only: an allocation sized by the header
+    // (4294967295 records) would fail and the child would not exit 0.
+    const auto file = test::model("bad/header_count_4billion.stl");
+    const pid_t child = ::fork();
+    REQUIRE(child >= 0);
+    if (child == 0) {
+      unsigned long pages = 0;
+      std::ifstream("/proc/self/statm") >> pages;
+      const rlim_t limit = pages * static_cast<rlim_t>(::sysconf(_SC_PAGESIZE)) + (rlim_t{256} << 20);
+      const rlimit cap{limit, limit};
+      ::setrlimit(RLIMIT_AS, &cap);
+      try {
+        auto r = core::read_mesh(file);
+        ::_exit(r && r->mesh.triangles.size() == 12 ? 0 : 1);
+      } catch (...) {
+        ::_exit(2);
+      }
+    }
+    int status = 0;
+    REQUIRE(::waitpid(child, &status, 0) == child);
+    CHECK(WIFEXITED(status));
+    CHECK(WEXITSTATUS(status) == 0);
+  }
+#endif
   SECTION("too large: reads what is there") {
     auto r = core::read_mesh(test::model("bad/header_count_too_large.stl"));
     REQUIRE(r);

@@ -51,7 +51,7 @@ struct MeshReport {
   std::size_t boundary_loops = 0;
   std::size_t largest_hole_edges = 0;
   double largest_hole_perimeter_mm = 0;
-  double largest_hole_area_mm2 = 0;  ///< of the flat patch across the loop
+  double largest_hole_area_mm2 = 0;  ///< of the patch that would fill it (loops within max_hole_edges)
   std::size_t nonmanifold_edges = 0;     ///< edges with more than two faces
   std::size_t nonmanifold_vertices = 0;  ///< vertices whose faces form more than one fan
   std::size_t inconsistent_edges = 0;    ///< manifold edges whose two faces disagree on orientation
