@@ -3,7 +3,13 @@
 // streaming at once from this one process, with the host's CPU time (getrusage per I/O thread)
 // and the whole process's (which includes the simulators).
 //
+// The printer is the acceptance configuration of shared/reference/host-protocol.md §10: a UART
+// bridge at 250000 (and 115200) baud with a 256-byte RX buffer and BUFSIZE 8; --rx-bytes 128
+// --bufsize 4 is AVR Marlin's default, where at most 3 lines of 38 bytes fit in flight and the
+// wire stays full only while the host answers an ok within two line times (reference §9: W = 3).
+//
 //   bench_stream [--lines 3000] [--runs 3] [--printers 32] [--printer-lines 3000]
+//                [--rx-bytes 256] [--bufsize 8]
 
 #include <algorithm>
 #include <atomic>
@@ -44,9 +50,16 @@ struct Run {
   std::string error;
 };
 
-Run stream_once(int baud, bool advanced_ok, std::size_t lines, std::uint64_t seed) {
+struct Firmware {
+  int rx_buffer_bytes = 256;
+  int command_buffer_lines = 8;
+};
+
+Run stream_once(int baud, bool advanced_ok, std::size_t lines, std::uint64_t seed, const Firmware& fw) {
   e2e::RigOptions o;
   o.baud = baud;
+  o.rx_buffer_bytes = fw.rx_buffer_bytes;
+  o.command_buffer_lines = fw.command_buffer_lines;
   o.pace_baud = true;
   o.advanced_ok = advanced_ok;
   o.time_scale = 1e5;  // motion is not the bottleneck: the wire is
@@ -93,19 +106,23 @@ int main(int argc, char** argv) {
   CLI::App app{"bench_stream: host streaming throughput against the simulator"};
   std::size_t lines = 3000, printer_lines = 3000;
   int runs = 3, printers = 32;
+  Firmware fw;
   app.add_option("--lines", lines, "Commands per single-printer run");
   app.add_option("--runs", runs, "Runs per configuration (the median is printed)");
   app.add_option("--printers", printers, "Printers streaming at once in the scale test (0: skip)");
   app.add_option("--printer-lines", printer_lines, "Commands per printer in the scale test");
+  app.add_option("--rx-bytes", fw.rx_buffer_bytes, "Firmware RX buffer, bytes")->check(CLI::Range(16, 65536));
+  app.add_option("--bufsize", fw.command_buffer_lines, "Firmware command queue (BUFSIZE), lines")->check(CLI::Range(1, 64));
   CLI11_PARSE(app, argc, argv);
 
+  std::printf("firmware: RX buffer %d bytes, BUFSIZE %d\n", fw.rx_buffer_bytes, fw.command_buffer_lines);
   std::printf("%-8s %-12s %10s %10s %7s %9s %12s\n", "baud", "mode", "lines/s", "wire l/s", "% wire", "in-flight",
               "host CPU/s");
   for (int baud : {115200, 250000}) {
     for (bool adv : {true, false}) {
       std::vector<Run> rs;
       for (int i = 0; i < runs; ++i) {
-        Run r = stream_once(baud, adv, lines, 100 + static_cast<std::uint64_t>(i));
+        Run r = stream_once(baud, adv, lines, 100 + static_cast<std::uint64_t>(i), fw);
         if (!r.ok) {
           std::fprintf(stderr, "run failed: %s\n", r.error.c_str());
           return 1;
@@ -126,7 +143,7 @@ int main(int argc, char** argv) {
     const double cpu0 = cpu_s(RUSAGE_SELF);
     const double t0 = wall_s();
     for (int i = 0; i < printers; ++i)
-      threads.emplace_back([&, i] { results[static_cast<std::size_t>(i)] = stream_once(250000, true, printer_lines, 1000 + i); });
+      threads.emplace_back([&, i] { results[static_cast<std::size_t>(i)] = stream_once(250000, true, printer_lines, 1000 + i, fw); });
     for (auto& t : threads) t.join();
     const double wall = wall_s() - t0;
     const double process_cpu = cpu_s(RUSAGE_SELF) - cpu0;

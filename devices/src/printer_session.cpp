@@ -138,11 +138,20 @@ struct PrinterSession::Impl {
 
   /// Writes what the protocol allows, waits up to `max_wait_s` for input or a wake-up, feeds
   /// every complete line to the protocol and runs its timers. Errors: Device (link lost).
+  /// Everything the window allows now, in one write (one syscall, one wake-up of the reader).
+  core::Result<void> send_allowed(double t) {
+    std::string batch;
+    while (auto out = protocol.next_output(t)) {
+      log_line('>', out->bytes);
+      batch += out->bytes;
+    }
+    if (batch.empty()) return {};
+    return transport->write(batch.data(), batch.size(), 10.0);
+  }
+
   core::Result<void> pump(double max_wait_s) {
     double t = now();
-    while (auto out = protocol.next_output(t)) {
-      if (auto r = write_raw(out->bytes); !r) return r;
-    }
+    if (auto r = send_allowed(t); !r) return r;
     const double deadline = protocol.next_deadline_s();
     double wait = std::min(max_wait_s, deadline - t);
     if (wait < 0) wait = 0;
@@ -184,11 +193,7 @@ struct PrinterSession::Impl {
     protocol.on_tick(now());
     handle_events();
     // Lines freed by what just arrived go out at once (turnaround), not after the next wait.
-    t = now();
-    while (auto out = protocol.next_output(t)) {
-      if (auto r = write_raw(out->bytes); !r) return r;
-    }
-    return {};
+    return send_allowed(now());
   }
 
   void update_status(const Temperatures& temps) {
