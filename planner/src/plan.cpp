@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <future>
 #include <cmath>
 #include <numbers>
 
@@ -33,6 +34,17 @@ void describe(PlanParams& p, core::FieldVisitor& v) {
 }
 
 namespace {
+
+// Forwards cancellation only (for work on another thread: Progress::update need not be thread safe).
+class CancelOnly final : public core::Progress {
+ public:
+  explicit CancelOnly(const core::Progress& parent) : parent_(parent) {}
+  void update(std::string_view, double) override {}
+  bool cancelled() const override { return parent_.cancelled(); }
+
+ private:
+  const core::Progress& parent_;
+};
 
 class Stopwatch {
  public:
@@ -202,12 +214,20 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   const core::Mesh& object = out.analysis_surface;
   watch.lap("analysis surface");
 
+  // TetGen is single-threaded: it runs on its own thread while the direction search (TBB) uses
+  // the other cores. Both only read the analysis surface.
+  CancelOnly quiet(progress);
+  auto volume_job = std::async(std::launch::async, [&] {
+    const auto start = std::chrono::steady_clock::now();
+    auto v = build_mold_volume(object, out.target_edge_mm, params.volume, quiet);
+    out.tetrahedra_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return v;
+  });
   auto directions = parting_directions(object, params.directions, progress);
+  watch.lap("parting directions");
+  auto volume = volume_job.get();
   if (!directions) return tl::unexpected(directions.error());
   out.directions = *directions;
-  watch.lap("parting directions");
-
-  auto volume = build_mold_volume(object, out.target_edge_mm, params.volume, progress);
   if (!volume) return tl::unexpected(volume.error());
   out.volume = std::move(*volume);
   TetVolume& vol = out.volume.volume;
@@ -326,6 +346,7 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
   }
   times["total"] = total;
   j["times_s"] = times;
+  j["tetgen_wall_s"] = layout.tetrahedra_s;  // overlaps "parting directions"
   const auto& q = layout.quality;
   json pieces = json::array();
   for (const auto& p : q.topology.pieces)

@@ -83,7 +83,10 @@ TEST_CASE("the trefoil knot has handles without additional membranes and gets so
 TEST_CASE("the weighted metric makes membranes meet M more steeply than plain geodesics", "[planner][plan]") {
   auto params = testing::coarse_params();
   params.compare_unweighted = true;
-  auto layout = plan_model("procedural/torus.stl", params);
+  // The knot, not the torus: around a torus both metrics give about 80° (the parting plane is
+  // steep either way), so TetGen's run-to-run variation decides; around the knot the unweighted
+  // membranes graze M by several degrees more.
+  auto layout = plan_model("procedural/trefoil_knot_tube.stl", params);
   REQUIRE(layout.has_value());
   CHECK(layout->quality.median_angle_unweighted_deg >= 0);
   CHECK(layout->quality.median_angle_deg > layout->quality.median_angle_unweighted_deg);
