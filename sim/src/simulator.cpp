@@ -783,9 +783,11 @@ class SimulatedPrinter::Impl {
     port_path_.clear();
     update_link();
     reappear_at_ = t + after_s / scale_;
-    // A USB-powered board loses power with its connection.
-    powered_ = false;
-    halt_machine();
+    // A USB-powered board loses power with its connection; a self-powered one runs on.
+    if (p_.dialect.usb_powered) {
+      powered_ = false;
+      halt_machine();
+    }
   }
 
   void reappear(double t) {
@@ -803,7 +805,7 @@ class SimulatedPrinter::Impl {
     port_path_ = slave_name_of(master_);
     if (auto r = update_link(); !r) core::logger("sim")->error("{}", r.error().message);
     if (p_.on_port) p_.on_port(port_path_);
-    if (!p_.dialect.reset_on_open) reboot(t, true);
+    if (!p_.dialect.reset_on_open && p_.dialect.usb_powered) reboot(t, true);
   }
 
   // ---------------------------------------------------------------- machine: life cycle

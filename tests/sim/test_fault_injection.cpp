@@ -83,6 +83,41 @@ TEST_CASE("a stall silences the link both ways for its simulated duration", "[si
   REQUIRE(sim.client->wait_for([](const std::string& l) { return starts_with(l, "ok N2"); }, 5));
 }
 
+TEST_CASE("disconnect of a self-powered board: it runs on, and keeps its line counter for the host that "
+          "comes back",
+          "[sim][faults][pty]") {
+  const auto link = std::filesystem::temp_directory_path() / ("moldcell-sim-link-sp-" + std::to_string(::getpid()));
+  SimParams p = fast_params();
+  p.faults = *parse_faults("disconnect@5:200");
+  p.link_path = link;
+  p.dialect.usb_powered = false;
+  p.dialect.reset_on_open = false;  // native USB: no DTR reset either
+  SimFixture sim(p, /*do_handshake=*/false);
+  sim.client->send(0, "M110 N0");
+  REQUIRE(sim.client->wait_for([](const std::string& l) { return starts_with(l, "ok"); }, 10));
+  const std::string first = sim.printer->port_path();
+  for (int n = 1; n <= 5; ++n) sim.client->send(n, fmt::format("G1 X{} Y10 F6000", 10 * n));
+  std::string second;
+  for (int i = 0; i < 500 && (second.empty() || second == first); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    second = sim.printer->port_path();
+  }
+  REQUIRE_FALSE(second.empty());
+  REQUIRE(second != first);
+  // Lines 1..5 arrived before the link went: the board executed them and still counts from 5.
+  PtyClient again(link.string());
+  REQUIRE(again.is_open());
+  again.send(6, "G1 X70 Y10");
+  std::vector<std::string> seen;
+  REQUIRE(again.wait_for([](const std::string& l) { return starts_with(l, "ok N6"); }, 10, &seen));
+  for (const auto& l : seen) CHECK_FALSE(starts_with(l, "start"));
+  const auto rec = sim.printer->record();
+  CHECK(rec.summary.disconnects == 1);
+  CHECK(rec.summary.resets == 0);
+  CHECK(job_commands(rec).size() == 6);
+  CHECK(sim.printer->status().position.x == Approx(70));
+}
+
 TEST_CASE("disconnect: the pty goes away and a new one appears, with the link re-pointed", "[sim][faults][pty]") {
   const auto link = std::filesystem::temp_directory_path() / ("moldcell-sim-link-" + std::to_string(::getpid()));
   SimParams p = fast_params();

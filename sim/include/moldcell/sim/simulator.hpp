@@ -74,8 +74,9 @@ enum class FaultKind {
   /// reset (F14).
   Awol,
   /// "disconnect": the pty disappears (the host reads EOF/EIO) and a new one, with a new name,
-  /// appears after `value` s (default 2) (F24). The USB-powered board lost power: it boots again
-  /// when the new pty is opened (or at once if it does not reset on open).
+  /// appears after `value` s (default 2) (F24). A USB-powered board (Dialect::usb_powered) lost
+  /// power: it boots again when the new pty is opened (or at once if it does not reset on open);
+  /// a self-powered one kept running.
   Disconnect,
   Reset,           ///< "reset": external reset: state lost, `start` banner again (F21).
   ThermalRunaway,  ///< "thermal_runaway": the hot end stops heating; Marlin's runaway kill follows (F27).
@@ -145,6 +146,11 @@ struct Dialect {
   /// Bootloader window after a reset during which input is discarded, simulated s; range 0..10;
   /// default 0.
   double boot_delay_s = 0;
+  /// The board is powered over USB: a disconnect fault cuts its power, so its queue, position
+  /// and heaters are lost and it boots again when it reappears. false: a board with its own
+  /// supply, which keeps executing what it holds while the link is away and keeps its line
+  /// counter (output meanwhile is lost). Default true.
+  bool usb_powered = true;
 };
 void describe(Dialect& d, core::FieldVisitor& v);
 
