@@ -1,6 +1,7 @@
 // moldcell workcell run|status|sim: several printers from one JSON file, a queue, concurrent
 // printing, live status, and a journal that survives the controller being killed.
 
+#include <chrono>
 #include <condition_variable>
 #include <cstdio>
 #include <iostream>
@@ -25,9 +26,13 @@ struct WorkcellOptions {
   std::string file;
   std::string on_interrupted = "resume";
   bool json = false;
-  // workcell sim
+  // workcell sim; workcell cancel (--printer)
   std::string printer;
   std::string record;
+  // workcell cancel
+  std::string job;
+  std::string reason = "cancelled by the user";
+  double wait_s = 60;
 };
 
 // A printer's "sim" object: SimParams' scalar fields and dialect, plus "faults" (a spec string)
@@ -203,6 +208,41 @@ int run_status(const WorkcellOptions& o) {
   return Ok;
 }
 
+// Asks the journal for a cancel and, while a controller runs, waits until it has stopped the job.
+int run_cancel(const WorkcellOptions& o) {
+  auto cell = devices::load_workcell(o.file);
+  if (!cell) return report(cell.error());
+  auto ticket = devices::request_workcell_cancel(cell->journal_path, o.job, o.printer, o.reason);
+  if (!ticket) return report(ticket.error());
+  if (ticket->cancelled) {
+    std::cout << fmt::format("{}: cancelled before it started\n", ticket->job);
+    return Ok;
+  }
+  if (!ticket->controller_running) {
+    std::cout << fmt::format("{}: no controller is running; the next `workcell run` turns the printer's heaters and "
+                             "motors off instead of resuming it\n",
+                             ticket->job);
+    return Ok;
+  }
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(o.wait_s);
+  while (true) {
+    auto status = devices::read_workcell_status(cell->journal_path, 0);
+    if (!status) return report(status.error());
+    for (const auto& j : status->jobs) {
+      if (j.name != ticket->job) continue;
+      if (j.state == devices::JournalJobState::Queued || j.state == devices::JournalJobState::Printing) break;
+      std::cout << fmt::format("{}: {} at command {} of {}{}\n", j.name, devices::to_string(j.state), j.next_index,
+                               j.command_count, j.message.empty() ? "" : " (" + j.message + ")");
+      return j.state == devices::JournalJobState::Cancelled ? Ok : DeviceFailure;
+    }
+    if (std::chrono::steady_clock::now() >= until) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  std::cout << fmt::format("{}: cancel requested; the controller has not stopped it within {:.0f} s\n", ticket->job,
+                           o.wait_s);
+  return DeviceFailure;
+}
+
 // One "sim" printer of the file as a process of its own, its pty linked at the printer's port:
 // a simulated printer that outlives the controller (crash-recovery dry runs and tests).
 int run_sim_printer(const WorkcellOptions& o) {
@@ -251,6 +291,18 @@ void add_workcell_command(CLI::App& root, Runner& chosen) {
   status->add_option("file", status_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
   status->add_flag("--json", status_opts->json, "Print as JSON");
   status->callback([&chosen, status_opts] { chosen = [status_opts] { return run_status(*status_opts); }; });
+
+  auto cancel_opts = std::make_shared<WorkcellOptions>();
+  auto* cancel = cmd->add_subcommand(
+      "cancel", "Cancel a job (by name, or whatever --printer is printing): the running controller drains it, turns "
+                "the heaters and fan off, parks and turns the motors off; it is never resumed or reprinted");
+  cancel->add_option("file", cancel_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  cancel->add_option("job", cancel_opts->job, "Job name (as in `workcell status`)");
+  cancel->add_option("--printer", cancel_opts->printer, "Cancel the job printing on this printer instead");
+  cancel->add_option("--reason", cancel_opts->reason, "Recorded in the journal");
+  cancel->add_option("--wait", cancel_opts->wait_s, "How long to wait for the controller to stop it, s")
+      ->check(CLI::Range(0.0, 3600.0));
+  cancel->callback([&chosen, cancel_opts] { chosen = [cancel_opts] { return run_cancel(*cancel_opts); }; });
 
   auto sim_opts = std::make_shared<WorkcellOptions>();
   auto* simc = cmd->add_subcommand("sim", "Run one \"sim\" printer of the file as a separate process (its pty linked "

@@ -40,6 +40,10 @@ CREATE TABLE IF NOT EXISTS jobs(
   attempts INTEGER NOT NULL DEFAULT 0,
   message TEXT NOT NULL DEFAULT '',
   updated REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS cancel_requests(
+  job TEXT PRIMARY KEY,
+  time REAL NOT NULL,
+  reason TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS events(
   id INTEGER PRIMARY KEY,
   time REAL NOT NULL,
@@ -440,6 +444,36 @@ core::Result<void> Journal::set_position(const std::string& name, std::size_t ne
         st.bind(1, static_cast<std::int64_t>(next_index)).bind(2, last_line_number).bind(3, unix_now()).bind(4, name);
       },
       name);
+}
+
+core::Result<void> Journal::request_cancel(const std::string& name, const std::string& reason) {
+  std::lock_guard lock(impl_->mutex);
+  // A journal written before cancel requests existed gets the table here (readers open it too).
+  if (auto r = impl_->exec("CREATE TABLE IF NOT EXISTS cancel_requests(job TEXT PRIMARY KEY, time REAL NOT NULL, "
+                           "reason TEXT NOT NULL)");
+      !r)
+    return r;
+  auto rows = impl_->select("WHERE name=?1", &name);
+  if (!rows) return tl::unexpected(rows.error());
+  if (rows->empty()) return fail(ErrorCode::InvalidArgument, fmt::format("{}: no job named {}", impl_->path.string(), name));
+  return impl_->transaction(true, [&]() -> core::Result<void> {
+    Statement st(impl_->db, "INSERT OR REPLACE INTO cancel_requests(job,time,reason) VALUES(?1,?2,?3)");
+    st.bind(1, name).bind(2, unix_now()).bind(3, reason);
+    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot request a cancel"));
+    return {};
+  });
+}
+
+core::Result<std::map<std::string, std::string>> Journal::cancel_requests() const {
+  std::lock_guard lock(impl_->mutex);
+  std::map<std::string, std::string> out;
+  Statement st(impl_->db, "SELECT c.job, c.reason FROM cancel_requests c JOIN jobs j ON j.name = c.job "
+                          "WHERE j.state IN ('queued','printing')");
+  if (!st.ok()) return tl::unexpected(impl_->db_error("cannot read cancel requests"));
+  int rc;
+  while ((rc = st.step()) == SQLITE_ROW) out[st.text_at(0)] = st.text_at(1);
+  if (rc != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot read cancel requests"));
+  return out;
 }
 
 core::Result<void> Journal::log_event(const JournalEvent& e) {

@@ -643,6 +643,7 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
 
     if (auto r = pump(0.25); !r) {
       failure = r.error();
+      result.link_lost = true;
       break;
     }
     progress(false);

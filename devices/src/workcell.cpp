@@ -419,6 +419,8 @@ void describe(WorkcellRunParams& p, core::FieldVisitor& v) {
   v.field("probe_timeout_s", p.probe_timeout_s, {0.5, 60});
   v.field("handshake_timeout_s", p.handshake_timeout_s, {1, 120});
   v.field("dtr", p.dtr);
+  v.field("reconnect_timeout_s", p.reconnect_timeout_s, {0, 3600});
+  v.field("cancel_poll_s", p.cancel_poll_s, {0.05, 10});
   v.object("journal", [&](core::FieldVisitor& sub) { describe(p.journal, sub); });
 }
 

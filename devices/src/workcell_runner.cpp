@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 
 #include <moldcell/core/log.hpp>
+#include <moldcell/devices/discovery.hpp>
 #include <moldcell/devices/marlin_protocol.hpp>
 #include <moldcell/devices/printer_session.hpp>
 #include <moldcell/devices/transport.hpp>
@@ -84,9 +85,13 @@ struct WorkcellRunner::Impl {
   std::map<std::string, std::size_t> job_index;
   std::map<std::string, std::vector<JournalJob>> interrupted;  // by printer name
 
-  mutable std::mutex mutex;  // guards snaps, live
+  mutable std::mutex mutex;  // guards snaps, live, live_job, user_cancels, ports, identities
   std::vector<PrinterSnapshot> snaps;
   std::vector<PrinterSession*> live;
+  std::vector<std::string> live_job;               // the job each live session streams
+  std::map<std::string, std::string> user_cancels;  // `workcell cancel` requests: job -> reason
+  std::vector<std::string> ports;                  // where each printer is now (re-discovery may move it)
+  std::vector<std::optional<UsbIdentity>> identities;  // seen at connect, for re-discovery
   std::atomic<bool> cancelling{false};
   std::shared_ptr<spdlog::logger> log = core::logger("devices");
 
@@ -110,14 +115,61 @@ struct WorkcellRunner::Impl {
     event(std::string(to_string(state)), job, printer, msg.empty() ? fmt::format("{} commands", next) : msg);
   }
 
+  std::optional<std::string> user_cancel(const std::string& job) const {
+    std::lock_guard lock(mutex);
+    auto it = user_cancels.find(job);
+    if (it == user_cancels.end()) return std::nullopt;
+    return it->second;
+  }
+
+  std::string port_of(std::size_t p) const {
+    std::lock_guard lock(mutex);
+    return ports[p];
+  }
+
+  // The USB device behind a port (for finding it again after it re-enumerates), if it is one.
+  static std::optional<UsbIdentity> usb_identity_of(const std::string& port) {
+    if (port.rfind("tcp://", 0) == 0) return std::nullopt;
+    std::error_code ec;
+    const auto target = std::filesystem::canonical(port, ec);
+    if (ec) return std::nullopt;
+    auto listed = list_serial_ports();
+    if (!listed) return std::nullopt;
+    for (const auto& info : *listed) {
+      if (!info.usb || info.usb->serial_number.empty()) continue;
+      if (std::filesystem::canonical(info.path, ec) == target) return info.usb;
+    }
+    return std::nullopt;
+  }
+
+  // Where printer p is now: its port when it exists again, else the serial port of the USB
+  // device with the same identity, else nothing.
+  std::optional<std::string> present_port(std::size_t p) const {
+    const std::string port = port_of(p);
+    std::error_code ec;
+    if (port.rfind("tcp://", 0) == 0 || std::filesystem::exists(port, ec)) return port;
+    std::optional<UsbIdentity> id;
+    {
+      std::lock_guard lock(mutex);
+      id = identities[p];
+    }
+    if (!id) return std::nullopt;
+    auto listed = list_serial_ports();
+    if (!listed) return std::nullopt;
+    for (const auto& info : *listed)
+      if (info.usb && info.usb->vid == id->vid && info.usb->pid == id->pid &&
+          info.usb->serial_number == id->serial_number)
+        return info.stable_path.empty() ? info.path : info.stable_path;
+    return std::nullopt;
+  }
+
   core::Result<std::unique_ptr<PrinterSession>> connect(std::size_t p) {
-    const auto& printer = cell.printers[p];
     set_snap(p, [](PrinterSnapshot& s) { s.state = "connecting"; });
     SessionParams sp;
-    sp.transport.port = printer.port;
+    sp.transport.port = port_of(p);
     sp.transport.dtr = params.dtr;
     sp.transport.rts = params.dtr;
-    sp.profile = printer.profile;
+    sp.profile = cell.printers[p].profile;
     sp.handshake_timeout_s = params.handshake_timeout_s;
     auto s = PrinterSession::open(sp);
     if (!s) {
@@ -128,6 +180,16 @@ struct WorkcellRunner::Impl {
       return s;
     }
     set_snap(p, [](PrinterSnapshot& snap) { snap.state = "idle"; });
+    bool known;
+    {
+      std::lock_guard lock(mutex);
+      known = identities[p].has_value();
+    }
+    if (!known) {
+      auto id = usb_identity_of(sp.transport.port);
+      std::lock_guard lock(mutex);
+      identities[p] = id;
+    }
     return s;
   }
 
@@ -183,9 +245,10 @@ struct WorkcellRunner::Impl {
 
   // Streams cell.jobs[j] from `first` on an open session. Returns false when the session is no
   // longer usable.
-  bool print(std::size_t p, std::size_t j, std::size_t first, PrinterSession& session) {
+  bool print(std::size_t p, std::size_t j, std::size_t first, std::unique_ptr<PrinterSession>& session_ptr) {
     const auto& job = cell.jobs[j];
     const auto& printer = cell.printers[p];
+    PrinterSession& session = *session_ptr;
     const std::size_t reserve_to = first + static_cast<std::size_t>(params.reserve_ahead);
     if (auto r = journal->start_job(job.name, printer.name, first, reserve_to); !r) {
       log->error("{}", r.error().message);
@@ -209,13 +272,19 @@ struct WorkcellRunner::Impl {
     {
       std::lock_guard lock(mutex);
       live[p] = &session;
+      live_job[p] = job.name;
     }
-    if (cancelling.load()) session.cancel();
+    if (cancelling.load() || user_cancel(job.name)) session.cancel();
     const JobResult result = session.stream(jp, tracker);
     {
       std::lock_guard lock(mutex);
       live[p] = nullptr;
+      live_job[p].clear();
     }
+    const auto by_user = user_cancel(job.name);
+    if (result.state == JobState::Failed && result.link_lost && !tracker.journal_error() && !by_user &&
+        !cancelling.load() && params.reconnect_timeout_s > 0)
+      return reconnect_and_resume(p, j, result, session_ptr);
     std::string msg;
     JournalJobState state = JournalJobState::Failed;
     if (tracker.journal_error()) {
@@ -224,7 +293,9 @@ struct WorkcellRunner::Impl {
       state = JournalJobState::Done;
     } else if (result.state == JobState::Cancelled) {
       state = JournalJobState::Cancelled;
-      msg = result.error ? result.error->message : "cancelled";
+      msg = by_user ? fmt::format("{}: stopped at command {} of {}; heaters and fan off, parked, motors off", *by_user,
+                                  result.next_index, job.program.commands.size())
+                    : (result.error ? result.error->message : "cancelled");
     } else {
       msg = result.error ? result.error->message : "failed";
     }
@@ -235,6 +306,48 @@ struct WorkcellRunner::Impl {
       if (state != JournalJobState::Done) s.message = job.name + ": " + msg;
     });
     return session.state() != SessionState::Error;
+  }
+
+  // The link of printer p dropped while it streamed job j: the job stays Printing in the journal
+  // (its acknowledgements flushed) while the printer is looked for; once it is back it is probed
+  // and resumed exactly, or cancelled safely (recover()). Returns whether a session is usable.
+  bool reconnect_and_resume(std::size_t p, std::size_t j, const JobResult& result,
+                            std::unique_ptr<PrinterSession>& session) {
+    const auto& job = cell.jobs[j];
+    const auto& printer = cell.printers[p];
+    if (auto r = journal->flush(); !r) log->error("{}", r.error().message);
+    const std::string lost = result.error ? result.error->message : "the link was lost";
+    event("disconnected", job.name, printer.name,
+          fmt::format("{}; waiting up to {:.0f} s for the printer to come back", lost, params.reconnect_timeout_s));
+    set_snap(p, [&](PrinterSnapshot& s) {
+      s.state = "reconnecting";
+      s.message = lost;
+    });
+    session.reset();
+    const double deadline = steady_now() + params.reconnect_timeout_s;
+    std::optional<std::string> port;
+    while (!(port = present_port(p)) && steady_now() < deadline && !cancelling.load() && !user_cancel(job.name))
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    auto row = journal->job(job.name);
+    if (!row || !*row) {
+      log->error("{}", row ? "job " + job.name + " vanished from the journal" : row.error().message);
+      return false;
+    }
+    if (!port) {
+      const std::string why = user_cancel(job.name) ? *user_cancel(job.name) + " while the printer was away"
+                              : cancelling.load()   ? std::string("the controller was stopped while the printer was away")
+                                                    : fmt::format("it did not come back within {:.0f} s", params.reconnect_timeout_s);
+      finish(job.name, JournalJobState::Failed, (*row)->next_index, lost + "; " + why, printer.name);
+      set_snap(p, [](PrinterSnapshot& s) { s.state = "offline"; });
+      return false;
+    }
+    if (*port != port_of(p)) {
+      event("note", job.name, printer.name, fmt::format("found again at {} (same USB serial number)", *port));
+      std::lock_guard lock(mutex);
+      ports[p] = *port;
+    }
+    recover(p, **row, session, "disconnected");
+    return session && session->state() != SessionState::Error;
   }
 
   // Heaters and motors off on a printer whose job cannot be resumed.
@@ -266,8 +379,10 @@ struct WorkcellRunner::Impl {
     set_snap(p, [](PrinterSnapshot& s) { s.state = "idle"; });
   }
 
-  // Returns true when the printer printed (or finished) a job during recovery.
-  bool recover(std::size_t p, const JournalJob& row, std::unique_ptr<PrinterSession>& session) {
+  // Returns true when the printer printed (or finished) a job during recovery. `context` says
+  // why the job stopped streaming: "interrupted" (a controller died) or "disconnected".
+  bool recover(std::size_t p, const JournalJob& row, std::unique_ptr<PrinterSession>& session,
+               const std::string& context = "interrupted") {
     const auto& printer = cell.printers[p];
     const std::string bracket = fmt::format("the journal had commands [0, {}) acknowledged and none sent at or "
                                             "above {} of {}",
@@ -280,7 +395,12 @@ struct WorkcellRunner::Impl {
                          session);
       return false;
     }
-    if (params.on_interrupted == "cancel") {
+    if (auto reason = user_cancel(row.name)) {
+      cancel_interrupted(p, row, row.next_index, fmt::format("{} ({}; not resumed: {})", *reason, context, bracket),
+                         session);
+      return false;
+    }
+    if (params.on_interrupted == "cancel" && context == "interrupted") {
       cancel_interrupted(p, row, row.next_index, "interrupted; cancelled by on_interrupted=cancel (" + bracket + ")",
                          session);
       return false;
@@ -293,7 +413,7 @@ struct WorkcellRunner::Impl {
     });
     const std::int64_t probe_line = std::max<std::int64_t>(row.last_line_number, 0) + 100000 +
                                     static_cast<std::int64_t>(row.sent_limit - row.next_index);
-    auto probe = probe_last_line(printer.port, printer.profile.baud, params.dtr, probe_line, params.probe_timeout_s);
+    auto probe = probe_last_line(port_of(p), printer.profile.baud, params.dtr, probe_line, params.probe_timeout_s);
     std::string why;
     std::optional<std::size_t> k;
     if (!probe) {
@@ -302,6 +422,10 @@ struct WorkcellRunner::Impl {
       why = "the printer rebooted when its port was opened (its queue and position are lost)";
     } else if (!probe->last_line) {
       why = fmt::format("the printer did not report its last line number within {} s", params.probe_timeout_s);
+    } else if (*probe->last_line < row.last_line_number) {
+      why = fmt::format("the printer's line counter is back at {} (the journal had line {} acknowledged): it "
+                        "restarted and lost what it held",
+                        *probe->last_line, row.last_line_number);
     } else if (row.last_line_number < 0) {
       why = fmt::format("the printer holds line {}, but no acknowledgement was journalled yet to map it to a command",
                         *probe->last_line);
@@ -316,7 +440,7 @@ struct WorkcellRunner::Impl {
         k = static_cast<std::size_t>(candidate);
     }
     if (!k) {
-      cancel_interrupted(p, row, row.next_index, "interrupted and not resumable: " + why + " (" + bracket + ")",
+      cancel_interrupted(p, row, row.next_index, context + " and not resumable: " + why + " (" + bracket + ")",
                          session);
       return false;
     }
@@ -326,7 +450,7 @@ struct WorkcellRunner::Impl {
       log->error("{}", r.error().message);
       return false;
     }
-    event("recovered", row.name, printer.name, found);
+    event("recovered", row.name, printer.name, context + ": " + found);
     if (*k == row.command_count) {
       finish(row.name, JournalJobState::Done, *k, "every command reached the printer before the controller stopped",
              printer.name);
@@ -342,7 +466,7 @@ struct WorkcellRunner::Impl {
       }
       session = std::move(*s);
     }
-    print(p, it->second, *k, *session);
+    print(p, it->second, *k, session);
     return true;
   }
 
@@ -355,6 +479,10 @@ struct WorkcellRunner::Impl {
     while (!cancelling.load() && (printer.continuous || !printed)) {
       auto j = queue->take(p);
       if (!j) break;
+      if (auto reason = user_cancel(cell.jobs[*j].name)) {
+        finish(cell.jobs[*j].name, JournalJobState::Cancelled, 0, *reason + " before it started", "");
+        continue;
+      }
       if (!session) {
         auto s = connect(p);
         if (!s) {
@@ -365,7 +493,7 @@ struct WorkcellRunner::Impl {
         session = std::move(*s);
       }
       printed = true;
-      if (!print(p, *j, 0, *session)) {
+      if (!print(p, *j, 0, session)) {
         set_snap(p, [&](PrinterSnapshot& s) { s.state = "offline"; });
         return;
       }
@@ -381,6 +509,9 @@ WorkcellRunner::WorkcellRunner(const Workcell& cell, WorkcellRunParams params)
     : impl_(std::make_unique<Impl>(cell, std::move(params))) {
   impl_->snaps.resize(cell.printers.size());
   impl_->live.resize(cell.printers.size(), nullptr);
+  impl_->live_job.resize(cell.printers.size());
+  impl_->identities.resize(cell.printers.size());
+  for (const auto& printer : cell.printers) impl_->ports.push_back(printer.port);
   for (std::size_t p = 0; p < cell.printers.size(); ++p) {
     impl_->snaps[p].printer = cell.printers[p].name;
     impl_->snaps[p].state = "idle";
@@ -438,6 +569,9 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
   }
   auto rows = impl.journal->jobs();
   if (!rows) return tl::unexpected(rows.error());
+  auto requests = impl.journal->cancel_requests();
+  if (!requests) return tl::unexpected(requests.error());
+  impl.user_cancels = *requests;
 
   std::map<std::string, std::size_t> printer_index;
   for (std::size_t p = 0; p < cell.printers.size(); ++p) printer_index[cell.printers[p].name] = p;
@@ -457,6 +591,10 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
       continue;
     }
     if (row.state != JournalJobState::Queued) continue;
+    if (auto c = impl.user_cancels.find(row.name); c != impl.user_cancels.end()) {
+      impl.finish(row.name, JournalJobState::Cancelled, 0, c->second + " before it started", "");
+      continue;
+    }
     auto it = impl.job_index.find(row.name);
     if (it == impl.job_index.end()) continue;  // journalled by an earlier version of the file
     if (auto u = unfit.find(it->second); u != unfit.end()) {
@@ -475,16 +613,29 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
       impl.serve(p);
       running.fetch_sub(1);
     });
-  std::vector<bool> cancelled(cell.printers.size(), false);
+  std::vector<std::string> cancelled(cell.printers.size());  // the job whose cancel was sent, per printer
+  double next_poll = steady_now();
   while (running.load() > 0) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    if (!cancel.cancelled()) continue;
-    impl.cancelling.store(true);
+    if (steady_now() >= next_poll) {
+      // `workcell cancel` writes its requests into the journal: act on new ones.
+      next_poll = steady_now() + impl.params.cancel_poll_s;
+      if (auto r = impl.journal->cancel_requests(); r) {
+        std::lock_guard lock(impl.mutex);
+        for (const auto& [job, reason] : *r)
+          if (!impl.user_cancels.count(job)) impl.log->info("cancel requested for {}: {}", job, reason);
+        impl.user_cancels = *r;
+      } else {
+        impl.log->warn("{}", r.error().message);
+      }
+    }
+    const bool all = cancel.cancelled();
+    if (all) impl.cancelling.store(true);
     std::lock_guard lock(impl.mutex);
     for (std::size_t p = 0; p < impl.live.size(); ++p)
-      if (impl.live[p] && !cancelled[p]) {
+      if (impl.live[p] && cancelled[p] != impl.live_job[p] && (all || impl.user_cancels.count(impl.live_job[p]))) {
         impl.live[p]->cancel();
-        cancelled[p] = true;
+        cancelled[p] = impl.live_job[p];
       }
   }
   for (auto& t : threads) t.join();
@@ -495,6 +646,47 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
   report.elapsed_s = steady_now() - t0;
   report.journal = impl.journal->stats();
   return report;
+}
+
+core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& journal_path, const std::string& job,
+                                                   const std::string& printer, const std::string& reason) {
+  if (job.empty() == printer.empty())
+    return fail(ErrorCode::InvalidArgument, "name either a job or a printer (--printer) to cancel");
+  if (!std::filesystem::exists(journal_path))
+    return fail(ErrorCode::FileNotFound, journal_path.string() + ": no journal yet (the workcell has not run)");
+  // Holding the lock means no controller runs: a queued job can then be cancelled at once.
+  JournalParams jp;
+  auto journal = Journal::open(journal_path, jp);
+  const bool controller_running = !journal && journal.error().code == ErrorCode::Device;
+  if (!journal && !controller_running) return tl::unexpected(journal.error());
+  if (controller_running) {
+    jp.exclusive = false;
+    journal = Journal::open(journal_path, jp);
+    if (!journal) return tl::unexpected(journal.error());
+  }
+  auto rows = (*journal)->jobs();
+  if (!rows) return tl::unexpected(rows.error());
+  const JournalJob* target = nullptr;
+  for (const auto& r : *rows)
+    if (job.empty() ? (r.state == JournalJobState::Printing && r.printer == printer) : r.name == job) target = &r;
+  if (!target)
+    return fail(ErrorCode::InvalidArgument, job.empty() ? fmt::format("{}: nothing is printing on {}",
+                                                                      journal_path.string(), printer)
+                                                        : fmt::format("{}: no job named {}", journal_path.string(), job));
+  if (target->state != JournalJobState::Queued && target->state != JournalJobState::Printing)
+    return fail(ErrorCode::InvalidArgument,
+                fmt::format("job {} already ended ({})", target->name, to_string(target->state)));
+  if (!controller_running && target->state == JournalJobState::Queued) {
+    if (auto r = (*journal)->finish_job(target->name, JournalJobState::Cancelled, 0, reason + " before it started"); !r)
+      return tl::unexpected(r.error());
+    if (auto r = (*journal)->log_event({0, target->name, "", "cancelled", reason + " before it started"}); !r)
+      return tl::unexpected(r.error());
+    return CancelTicket{target->name, false, true};
+  }
+  if (auto r = (*journal)->request_cancel(target->name, reason); !r) return tl::unexpected(r.error());
+  if (auto r = (*journal)->log_event({0, target->name, target->printer, "note", "cancel requested: " + reason}); !r)
+    return tl::unexpected(r.error());
+  return CancelTicket{target->name, controller_running, false};
 }
 
 core::Result<WorkcellReport> read_workcell_status(const std::filesystem::path& journal_path, std::size_t events) {

@@ -24,6 +24,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -141,6 +142,14 @@ class Journal {
   /// Sets next_index and last_line_number exactly (recovery, after the printer said where it is).
   /// Durable on return. Errors: Io.
   core::Result<void> set_position(const std::string& name, std::size_t next_index, std::int64_t last_line_number);
+
+  /// The user asks for job `name` to be cancelled (`workcell cancel`). Durable on return; works
+  /// on a journal opened with exclusive = false, while a controller runs. The controller that
+  /// streams the job stops it cleanly; a job with a request is never started or resumed
+  /// (workcell.hpp). Errors: InvalidArgument (no such job), Io.
+  core::Result<void> request_cancel(const std::string& name, const std::string& reason);
+  /// Cancel requests of jobs still queued or printing: job name -> reason. Errors: Io.
+  core::Result<std::map<std::string, std::string>> cancel_requests() const;
 
   core::Result<void> log_event(const JournalEvent& e);
   /// The last `limit` events, oldest first. Errors: Io.

@@ -139,6 +139,10 @@ struct JobResult {
   std::optional<core::Error> error;
   /// Streaming time, pauses excluded, s.
   double elapsed_s = 0;
+  /// The link itself failed (a read or write error, a hang-up: USB unplugged, the device
+  /// re-enumerated), not the printer: it may still hold its state, so reconnecting and asking it
+  /// where it is (workcell.hpp, probe_last_line) can resume the job exactly.
+  bool link_lost = false;
   JobStats stats;
 };
 

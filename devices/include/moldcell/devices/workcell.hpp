@@ -40,6 +40,19 @@
 //   heaters off, fan off, motors off; the journal records next_index, sent_limit and why. It is
 //   never re-run automatically (a half-printed part is on the bed). With on_interrupted = "cancel"
 //   every interrupted job is cancelled that way without probing.
+//   The same probe serves a printer whose link drops mid-job (USB unplugged, re-enumerated): the
+//   job stays Printing in the journal while the controller waits up to reconnect_timeout_s for
+//   the port to come back (the same path, or — for a USB device whose identity was seen at
+//   connect — whatever port now carries the same VID:PID and serial number), then probes it and
+//   resumes at exactly k, or cancels it safely when the board rebooted (a USB-powered board lost
+//   power with the link).
+//
+// CANCEL (`workcell cancel`, request_workcell_cancel): a request is journalled; the controller
+//   streaming the job stops it cleanly within a second (lines in flight drained, heaters and fan
+//   off, lift, park, motors off) and the journal says cancelled, with the commands acknowledged.
+//   A job with a request is never started, resumed or re-run: a queued one is cancelled before it
+//   starts; one a dead controller left streaming is stopped safely by the next `workcell run`.
+//
 //   Residual assumption of step 3: between the last journalled acknowledgement and the crash the
 //   session numbered no line of its own (it does so only for M105 after a 3-30 s ok timeout).
 
@@ -180,6 +193,12 @@ struct WorkcellRunParams {
   /// Drive DTR on open (asserting it resets AVR/CH340 boards, which makes a resume impossible).
   /// Default true (what every host does; a board that resets is then cancelled on recovery).
   bool dtr = true;
+  /// How long to wait for a printer whose link dropped mid-job to come back before the job
+  /// fails, s; 0 fails it at once. Range 0..3600; default 60.
+  double reconnect_timeout_s = 60;
+  /// How often the journal is checked for cancel requests (`workcell cancel`), s. Range
+  /// 0.05..10; default 0.25.
+  double cancel_poll_s = 0.25;
   JournalParams journal;
 };
 void describe(WorkcellRunParams& p, core::FieldVisitor& v);
@@ -233,6 +252,21 @@ class WorkcellRunner {
 /// while a controller runs). Errors: FileNotFound (no journal yet), Io.
 core::Result<WorkcellReport> read_workcell_status(const std::filesystem::path& journal_path,
                                                   std::size_t events = 20);
+
+/// What request_workcell_cancel did.
+struct CancelTicket {
+  std::string job;                  ///< the job the request is for
+  bool controller_running = false;  ///< a controller holds the journal and will act on it
+  bool cancelled = false;           ///< already cancelled (a queued job, no controller running)
+};
+/// Asks for a job to be cancelled — by name (`job`), or whichever job is printing on `printer` —
+/// through the journal at `journal_path` (see CANCEL above). With no controller running, a queued
+/// job is cancelled at once. Errors: FileNotFound (no journal), InvalidArgument (no such job,
+/// nothing printing on that printer, the job already ended, or neither or both of job and printer
+/// given), Io.
+core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& journal_path, const std::string& job,
+                                                  const std::string& printer,
+                                                  const std::string& reason = "cancelled by the user");
 
 /// The outcome of a recovery probe (exposed for tests and `workcell status --probe`).
 struct ProbeResult {

@@ -1,0 +1,220 @@
+// The workcell against simulated printers in this process: a user cancelling a running job
+// (`workcell cancel`), and printers whose link drops mid-job (the catalogue's F24 disconnect and
+// reappearance under a new pty, reached through a stable link path as /dev/serial/by-id is).
+
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <optional>
+#include <thread>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <moldcell/devices/workcell.hpp>
+
+#include "../devices/temp_dir.hpp"
+#include "host_sim_rig.hpp"
+
+using namespace moldcell;
+
+namespace {
+
+constexpr double kTimeScale = 1000;
+
+struct SimSpec {
+  std::string name;
+  std::string faults;
+  bool usb_powered = true;
+};
+
+// Simulated printers (each behind a link path) and a workcell file with one job pinned to each.
+struct LiveCell {
+  test::TempDir dir{"moldcell-cell"};
+  std::vector<std::unique_ptr<sim::SimulatedPrinter>> sims;
+  devices::GcodeCommands program = e2e::make_program(2000);
+  devices::Workcell cell;
+
+  LiveCell(const std::vector<SimSpec>& printers, const std::vector<std::pair<std::string, std::string>>& jobs) {
+    std::string gcode;
+    for (const auto& c : program.commands) gcode += c + "\n";
+    dir.write("part.gcode", gcode);
+    dir.write("printer.json", R"({"name": "Sim 200", "bed_x_mm": 200, "bed_y_mm": 200, "max_z_mm": 200,
+      "baud": 250000, "rx_buffer_bytes": 256, "command_buffer_lines": 8})");
+    nlohmann::json file{{"name", "live"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
+    for (const auto& spec : printers) {
+      sim::SimParams sp;
+      sp.printer.bed_x_mm = sp.printer.bed_y_mm = sp.printer.max_z_mm = 200;
+      sp.printer.baud = 250000;
+      sp.printer.rx_buffer_bytes = 256;
+      sp.printer.command_buffer_lines = 8;
+      sp.time_scale = kTimeScale;
+      sp.pace_baud = false;
+      sp.dialect.reset_on_open = false;  // native USB: a resume is possible
+      sp.dialect.usb_powered = spec.usb_powered;
+      sp.link_path = dir.path / (spec.name + ".tty");
+      auto faults = sim::parse_faults(spec.faults);
+      REQUIRE(faults);
+      sp.faults = *faults;
+      auto s = sim::SimulatedPrinter::start(sp);
+      REQUIRE(s);
+      sims.push_back(std::move(*s));
+      file["printers"].push_back({{"name", spec.name},
+                                  {"port", sp.link_path.string()},
+                                  {"profile", "printer.json"},
+                                  {"material", "PLA"}});
+    }
+    for (const auto& [job, printer] : jobs)
+      file["jobs"].push_back({{"name", job}, {"gcode", "part.gcode"}, {"material", "PLA"}, {"printer", printer}});
+    auto loaded = devices::load_workcell(dir.write("cell.json", file.dump(2)));
+    REQUIRE(loaded);
+    cell = std::move(*loaded);
+  }
+
+  std::vector<std::string> record(std::size_t printer) const { return e2e::job_commands(sims[printer]->record()); }
+
+  devices::JournalJob job(const std::string& name) const {
+    auto status = devices::read_workcell_status(cell.journal_path, 0);
+    REQUIRE(status);
+    for (const auto& j : status->jobs)
+      if (j.name == name) return j;
+    FAIL("no job " << name);
+    return {};
+  }
+
+  std::vector<devices::JournalEvent> events() const {
+    auto status = devices::read_workcell_status(cell.journal_path, 200);
+    REQUIRE(status);
+    return status->events;
+  }
+};
+
+devices::WorkcellRunParams quick_params() {
+  devices::WorkcellRunParams p;
+  p.cancel_poll_s = 0.05;
+  p.probe_timeout_s = 2;
+  p.reconnect_timeout_s = 20;
+  return p;
+}
+
+bool starts(const std::string& s, const std::string& prefix) { return s.rfind(prefix, 0) == 0; }
+
+}  // namespace
+
+TEST_CASE("workcell cancel: a running job is parked with its heaters off, the journal says cancelled, and no "
+          "later run prints it again",
+          "[e2e][workcell]") {
+  LiveCell live({{"p1", ""}, {"p2", ""}}, {{"a", "p1"}, {"b", "p2"}, {"c", "p1"}});
+  const std::size_t n = live.program.commands.size();
+  {
+    devices::WorkcellRunner runner(live.cell, quick_params());
+    core::CancelFlag never;
+    std::optional<core::Result<devices::WorkcellReport>> result;
+    std::thread controller([&] { result = runner.run(never); });
+    bool mid_job = false;
+    for (int i = 0; i < 2000 && !mid_job; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      const auto snap = runner.snapshot();
+      mid_job = snap[0].state == "printing" && snap[0].job == "a" && snap[0].next_index > 300;
+    }
+    REQUIRE(mid_job);
+    // Nothing is printing on p3; c is queued behind a.
+    CHECK_FALSE(devices::request_workcell_cancel(live.cell.journal_path, "", "p3"));
+    auto ticket = devices::request_workcell_cancel(live.cell.journal_path, "", "p1", "the nozzle clogged");
+    REQUIRE(ticket);
+    CHECK(ticket->job == "a");
+    CHECK(ticket->controller_running);
+    CHECK_FALSE(ticket->cancelled);
+    controller.join();
+    REQUIRE(result);
+    REQUIRE(*result);
+  }
+  const auto a = live.job("a");
+  CHECK(a.state == devices::JournalJobState::Cancelled);
+  CHECK_THAT(a.message, Catch::Contains("the nozzle clogged"));
+  CHECK(a.attempts == 1);
+  CHECK(a.next_index > 300);
+  CHECK(a.next_index < n);
+  CHECK(live.job("b").state == devices::JournalJobState::Done);
+  CHECK(live.record(1) == live.program.commands);
+  // p1 holds exactly the acknowledged commands (the lines in flight were drained), then the
+  // cancel script: heaters and fan off, lift, park, motors off.
+  const auto rec = live.record(0);
+  REQUIRE(rec.size() > a.next_index);
+  CHECK(std::equal(rec.begin(), rec.begin() + static_cast<long>(a.next_index), live.program.commands.begin()));
+  const std::vector<std::string> tail(rec.begin() + static_cast<long>(a.next_index), rec.end());
+  CHECK(std::find(tail.begin(), tail.end(), "M104 S0") != tail.end());
+  CHECK(std::find(tail.begin(), tail.end(), "M140 S0") != tail.end());
+  CHECK(std::find(tail.begin(), tail.end(), "M107") != tail.end());
+  CHECK(tail.back() == "M84");
+  CHECK(std::none_of(tail.begin(), tail.end(), [](const std::string& c) { return starts(c, "G1 X") && c.find('E') != std::string::npos; }));
+  const auto st = live.sims[0]->status();
+  CHECK(st.hotend_target_c == 0);
+  CHECK(st.bed_target_c == 0);
+
+  // c never started (p1 takes one job per run); with no controller running it is cancelled at once.
+  REQUIRE(live.job("c").state == devices::JournalJobState::Queued);
+  auto queued = devices::request_workcell_cancel(live.cell.journal_path, "c", "");
+  REQUIRE(queued);
+  CHECK(queued->cancelled);
+  CHECK_FALSE(devices::request_workcell_cancel(live.cell.journal_path, "a", ""));  // already ended
+
+  // A second run prints nothing again: no job is left, and p1 receives nothing.
+  {
+    devices::WorkcellRunner runner(live.cell, quick_params());
+    core::CancelFlag never;
+    auto again = runner.run(never);
+    REQUIRE(again);
+    CHECK(again->cancelled == 2);
+    CHECK(again->done == 1);
+    CHECK(again->queued == 0);
+  }
+  CHECK(live.job("a").attempts == 1);
+  CHECK(live.job("c").attempts == 0);
+  CHECK(live.record(0) == rec);
+}
+
+TEST_CASE("a workcell printer that disconnects mid-job is found again and probed: a self-powered board resumes "
+          "exactly, a USB-powered one that rebooted is stopped safely",
+          "[e2e][workcell][fault]") {
+  const std::string away = fmt::format("disconnect@1000:{}", 0.3 * kTimeScale);  // 0.3 s away on the wall
+  LiveCell live({{"own_psu", away, /*usb_powered=*/false}, {"usb_bus", away, /*usb_powered=*/true}},
+                {{"a", "own_psu"}, {"b", "usb_bus"}});
+  devices::WorkcellRunner runner(live.cell, quick_params());
+  core::CancelFlag never;
+  auto report = runner.run(never);
+  REQUIRE(report);
+  const auto events = live.events();
+  auto detail_of = [&](const std::string& kind, const std::string& job) {
+    for (const auto& e : events)
+      if (e.kind == kind && e.job == job) return e.detail;
+    return std::string();
+  };
+
+  // The board that kept running: it told the probe which line it holds, and the job went on from
+  // there — every command exactly once, in order.
+  const auto a = live.job("a");
+  INFO(a.message);
+  CHECK(a.state == devices::JournalJobState::Done);
+  CHECK(a.attempts == 2);
+  CHECK(a.next_index == live.program.commands.size());
+  CHECK_FALSE(detail_of("disconnected", "a").empty());
+  CHECK_THAT(detail_of("recovered", "a"), Catch::Contains("disconnected: the printer holds commands [0, "));
+  CHECK(live.sims[0]->record().summary.disconnects == 1);
+  CHECK(live.record(0) == live.program.commands);
+
+  // The board that lost power with the link restarted its line counter: never resumed blind.
+  const auto b = live.job("b");
+  INFO(b.message);
+  CHECK(b.state == devices::JournalJobState::Cancelled);
+  CHECK(b.attempts == 1);
+  CHECK_THAT(b.message, Catch::Contains("disconnected and not resumable") && Catch::Contains("restarted"));
+  const auto rec = live.record(1);
+  REQUIRE(rec.size() >= 4);
+  const std::vector<std::string> tail(rec.end() - 4, rec.end());
+  CHECK(tail == std::vector<std::string>{"M104 S0", "M140 S0", "M107", "M84"});
+  CHECK(std::equal(rec.begin(), rec.end() - 4, live.program.commands.begin()));
+  CHECK(rec.size() - 4 >= b.next_index);
+}
