@@ -40,6 +40,10 @@ CREATE TABLE IF NOT EXISTS jobs(
   attempts INTEGER NOT NULL DEFAULT 0,
   message TEXT NOT NULL DEFAULT '',
   updated REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS host_lines(
+  job TEXT NOT NULL,
+  line INTEGER NOT NULL,
+  PRIMARY KEY(job, line));
 CREATE TABLE IF NOT EXISTS cancel_requests(
   job TEXT PRIMARY KEY,
   time REAL NOT NULL,
@@ -210,6 +214,10 @@ struct Journal::Impl {
       if (st.step() != SQLITE_DONE) return tl::unexpected(db_error("cannot record acknowledgements"));
       st.reset();
       ++stats.rows_written;
+      // Host lines at or below the acknowledged line no longer matter for the mapping.
+      Statement prune(db, "DELETE FROM host_lines WHERE job=?1 AND line<=?2");
+      prune.bind(1, name).bind(2, static_cast<std::int64_t>(ack.line_number));
+      if (!prune.ok() || prune.step() != SQLITE_DONE) return tl::unexpected(db_error("cannot prune host lines"));
     }
     return {};
   }
@@ -375,6 +383,9 @@ core::Result<void> Journal::start_job(const std::string& name, const std::string
                                       std::size_t reserve_to) {
   std::lock_guard lock(impl_->mutex);
   impl_->pending.erase(name);
+  Statement forget(impl_->db, "DELETE FROM host_lines WHERE job=?1");
+  forget.bind(1, name);
+  if (!forget.ok() || forget.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot reset host lines"));
   return impl_->update_one(
       "UPDATE jobs SET state='printing', printer=?1, next_index=?2, sent_limit=MAX(sent_limit,?3), "
       "attempts=attempts+1, message='', updated=?4, last_line_number=-1 WHERE name=?5",
@@ -444,6 +455,28 @@ core::Result<void> Journal::set_position(const std::string& name, std::size_t ne
         st.bind(1, static_cast<std::int64_t>(next_index)).bind(2, last_line_number).bind(3, unix_now()).bind(4, name);
       },
       name);
+}
+
+core::Result<void> Journal::host_line(const std::string& name, std::int64_t line_number) {
+  std::lock_guard lock(impl_->mutex);
+  return impl_->transaction(true, [&]() -> core::Result<void> {
+    Statement st(impl_->db, "INSERT OR IGNORE INTO host_lines(job,line) VALUES(?1,?2)");
+    st.bind(1, name).bind(2, line_number);
+    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot record a host line"));
+    return {};
+  });
+}
+
+core::Result<std::vector<std::int64_t>> Journal::host_lines(const std::string& name, std::int64_t after) const {
+  std::lock_guard lock(impl_->mutex);
+  Statement st(impl_->db, "SELECT line FROM host_lines WHERE job=?1 AND line>?2 ORDER BY line");
+  if (!st.ok()) return tl::unexpected(impl_->db_error("cannot read host lines"));
+  st.bind(1, name).bind(2, after);
+  std::vector<std::int64_t> out;
+  int rc;
+  while ((rc = st.step()) == SQLITE_ROW) out.push_back(st.int_at(0));
+  if (rc != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot read host lines"));
+  return out;
 }
 
 core::Result<void> Journal::request_cancel(const std::string& name, const std::string& reason) {

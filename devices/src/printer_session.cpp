@@ -143,6 +143,7 @@ struct PrinterSession::Impl {
     std::string batch;
     while (auto out = protocol.next_output(t)) {
       log_line('>', out->bytes);
+      if (observer && out->tag < 0 && !out->retransmission) observer->on_host_line(out->line);
       batch += out->bytes;
     }
     if (batch.empty()) return {};

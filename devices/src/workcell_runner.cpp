@@ -211,6 +211,11 @@ struct WorkcellRunner::Impl {
         if (auto r = impl_.journal->reserve(job_, sent_limit_); !r) fail_journal(r.error());
       }
     }
+    void on_host_line(std::uint64_t line_number) override {
+      // Not a job command: recovery must not count it when it maps the printer's line counter.
+      if (journal_error_) return;
+      if (auto r = impl_.journal->host_line(job_, static_cast<std::int64_t>(line_number)); !r) fail_journal(r.error());
+    }
     void on_progress(const JobProgress& p) override {
       impl_.set_snap(printer_, [&](PrinterSnapshot& s) {
         s.next_index = p.next_index;
@@ -430,8 +435,16 @@ struct WorkcellRunner::Impl {
       why = fmt::format("the printer holds line {}, but no acknowledgement was journalled yet to map it to a command",
                         *probe->last_line);
     } else {
+      // Lines above the last journalled acknowledgement, less those the session numbered for
+      // itself (polls, recovery M105s), are the commands the printer holds beyond next_index.
+      auto own = journal->host_lines(row.name, row.last_line_number);
+      if (!own) {
+        log->error("{}", own.error().message);
+        return false;
+      }
+      const auto own_held = std::count_if(own->begin(), own->end(), [&](std::int64_t l) { return l <= *probe->last_line; });
       const std::int64_t candidate =
-          static_cast<std::int64_t>(row.next_index) + (*probe->last_line - row.last_line_number);
+          static_cast<std::int64_t>(row.next_index) + (*probe->last_line - row.last_line_number) - own_held;
       if (candidate < static_cast<std::int64_t>(row.next_index) || candidate > static_cast<std::int64_t>(row.sent_limit) ||
           candidate > static_cast<std::int64_t>(row.command_count))
         why = fmt::format("the printer holds line {}, which maps to command {} outside what could have been sent",

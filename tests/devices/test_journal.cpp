@@ -5,6 +5,7 @@
 
 #include <csignal>
 #include <filesystem>
+#include <map>
 #include <thread>
 
 #include <sys/wait.h>
@@ -50,6 +51,53 @@ TEST_CASE("jobs are added once, in queue order, and a changed file is refused", 
   CHECK((*rows)[1].name == "b");
   CHECK((*rows)[0].state == JournalJobState::Queued);
   CHECK(!jr.start_job("nope", "p", 0, 10));
+}
+
+TEST_CASE("host lines are kept above the last acknowledgement, and a new stream forgets them", "[journal]") {
+  TempDir dir("moldcell-journal");
+  auto journal = Journal::open(dir.path / "j.sqlite");
+  REQUIRE(journal);
+  auto& jr = **journal;
+  REQUIRE(jr.add_job(job("part", 0)));
+  REQUIRE(jr.start_job("part", "p", 0, 512));
+  for (std::size_t i = 0; i < 10; ++i) jr.acknowledged("part", i, 3 + i);  // lines 3..12
+  REQUIRE(jr.host_line("part", 13));  // a poll after command 9, then commands on 14, 15
+  REQUIRE(jr.host_line("part", 16));
+  auto own = jr.host_lines("part", 12);
+  REQUIRE(own);
+  CHECK(*own == std::vector<std::int64_t>{13, 16});
+  jr.acknowledged("part", 10, 14);
+  REQUIRE(jr.flush());  // line 14 acknowledged: 13 no longer matters
+  own = jr.host_lines("part", -1);
+  REQUIRE(own);
+  CHECK(*own == std::vector<std::int64_t>{16});
+  REQUIRE(jr.start_job("part", "p", 11, 512));  // a new stream numbers afresh
+  own = jr.host_lines("part", -1);
+  REQUIRE(own);
+  CHECK(own->empty());
+}
+
+TEST_CASE("cancel requests are durable, readable while a controller holds the journal, and only for live jobs",
+          "[journal]") {
+  TempDir dir("moldcell-journal");
+  const auto path = dir.path / "j.sqlite";
+  auto journal = Journal::open(path);
+  REQUIRE(journal);
+  REQUIRE((*journal)->add_job(job("a", 0)));
+  REQUIRE((*journal)->add_job(job("b", 1)));
+  {
+    auto other = Journal::open(path, JournalParams{.exclusive = false});  // `workcell cancel`
+    REQUIRE(other);
+    REQUIRE((*other)->request_cancel("a", "clogged"));
+    CHECK_FALSE((*other)->request_cancel("nope", "x"));
+  }
+  auto requests = (*journal)->cancel_requests();
+  REQUIRE(requests);
+  CHECK(*requests == std::map<std::string, std::string>{{"a", "clogged"}});
+  REQUIRE((*journal)->finish_job("a", JournalJobState::Cancelled, 0, "clogged"));
+  requests = (*journal)->cancel_requests();
+  REQUIRE(requests);
+  CHECK(requests->empty());
 }
 
 TEST_CASE("acknowledgements, reservations and the end of a job are recorded exactly", "[journal]") {

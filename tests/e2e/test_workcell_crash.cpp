@@ -125,7 +125,8 @@ struct Cell {
   devices::GcodeCommands program;
   std::map<std::string, pid_t> sims;
 
-  Cell(const std::filesystem::path& d, std::vector<std::string> printer_names, bool reset_on_open, int moves)
+  Cell(const std::filesystem::path& d, std::vector<std::string> printer_names, bool reset_on_open, int moves,
+       double time_scale = 500)
       : dir(d), file(d / "cell.json"), journal(d / "cell.json.journal.sqlite"), names(std::move(printer_names)) {
     const std::string gcode = make_job(moves);
     std::ofstream(d / "part.gcode") << gcode;
@@ -140,7 +141,7 @@ struct Cell {
            {"profile", "printer.json"},
            {"material", "PLA"},
            // reset_on_open false: a native-USB board; true: an AVR/CH340 board that reboots on open.
-           {"sim", {{"time_scale", 500}, {"dialect", {{"reset_on_open", reset_on_open}}}}}});
+           {"sim", {{"time_scale", time_scale}, {"dialect", {{"reset_on_open", reset_on_open}}}}}});
     cell["jobs"].push_back({{"name", "part"}, {"gcode", "part.gcode"}, {"copies", names.size()}});
     std::ofstream(file) << cell.dump(2);
   }
@@ -156,8 +157,8 @@ struct Cell {
     }
   }
 
-  // Runs a controller and kills it with SIGKILL once every job is past a quarter.
-  void run_and_kill() {
+  // Starts a controller and returns once every job is past a quarter.
+  pid_t run_until_mid_job() {
     const pid_t controller = spawn({"workcell", "run", file.string()}, dir / "run1.log");
     bool mid_job = false;
     for (int i = 0; i < 3000 && !mid_job; ++i) {
@@ -171,6 +172,12 @@ struct Cell {
     }
     INFO(slurp(dir / "run1.log"));
     REQUIRE(mid_job);
+    return controller;
+  }
+
+  // Runs a controller and kills it with SIGKILL once every job is past a quarter.
+  void run_and_kill() {
+    const pid_t controller = run_until_mid_job();
     REQUIRE(kill(controller, SIGKILL) == 0);
     REQUIRE(wait_exit(controller, 10) == 128 + SIGKILL);
   }
@@ -288,4 +295,27 @@ TEST_CASE("a printer that reboots when its port opens is cancelled safely after 
   CHECK(std::vector<std::string>(rec.job.begin(), rec.job.begin() + static_cast<long>(rec.before_restart)) == prefix);
   const std::vector<std::string> tail(rec.job.begin() + static_cast<long>(rec.before_restart), rec.job.end());
   CHECK(tail == std::vector<std::string>{"M104 S0", "M140 S0", "M107", "M84"});
+}
+
+TEST_CASE("moldcell workcell cancel stops the job a running controller streams; the controller ends cleanly",
+          "[e2e][workcell]") {
+  test::TempDir dir("moldcell-cell");
+  Cell cell(dir.path, {"s1"}, /*reset_on_open=*/false, 3000, /*time_scale=*/100);  // seconds left to cancel in
+  cell.start_sims();
+  const pid_t controller = cell.run_until_mid_job();
+  const pid_t cancel = spawn({"workcell", "cancel", cell.file.string(), "--printer", "s1", "--reason", "operator stop"},
+                             dir.path / "cancel.log");
+  CHECK(wait_exit(cancel, 60) == 0);
+  INFO(slurp(dir.path / "cancel.log"));
+  CHECK(slurp(dir.path / "cancel.log").find("part: cancelled at command") != std::string::npos);
+  CHECK(wait_exit(controller, 60) == 0);
+  const auto job = cell.jobs_by_printer().at("s1");
+  CHECK(job.state == devices::JournalJobState::Cancelled);
+  CHECK(job.message.find("operator stop") != std::string::npos);
+  cell.stop_sims();
+  // The printer holds the acknowledged commands and then the cancel script, nothing else.
+  const Record rec = read_record(dir.path / "s1.jsonl");
+  REQUIRE(rec.job.size() > job.next_index);
+  CHECK(std::equal(rec.job.begin(), rec.job.begin() + static_cast<long>(job.next_index), cell.program.commands.begin()));
+  CHECK(rec.job.back() == "M84");
 }

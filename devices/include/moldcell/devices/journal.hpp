@@ -143,6 +143,14 @@ class Journal {
   /// Durable on return. Errors: Io.
   core::Result<void> set_position(const std::string& name, std::size_t next_index, std::int64_t last_line_number);
 
+  /// The session numbered wire line `line_number` for itself while streaming job `name` (a
+  /// poll, a recovery M105): it is not a command of the job, so recovery must not count it.
+  /// Durable on return (the line is written after). start_job forgets a job's host lines.
+  /// Errors: Io.
+  core::Result<void> host_line(const std::string& name, std::int64_t line_number);
+  /// The host lines of job `name` numbered above `after`, ascending. Errors: Io.
+  core::Result<std::vector<std::int64_t>> host_lines(const std::string& name, std::int64_t after) const;
+
   /// The user asks for job `name` to be cancelled (`workcell cancel`). Durable on return; works
   /// on a journal opened with exclusive = false, while a controller runs. The controller that
   /// streams the job stops it cleanly; a job with a request is never started or resumed

@@ -105,6 +105,11 @@ class JobObserver {
   virtual void on_state(SessionState state) { (void)state; }
   /// A line the printer sent that the host only logs (echo:, //action:, Unknown command, ...).
   virtual void on_message(std::string_view line) { (void)line; }
+  /// The session numbered a line of its own between job commands (a temperature poll, the M105
+  /// of an ok timeout, M73, a pause or cancel script line) as wire line `line_number`. Called
+  /// just before its bytes are written, so a record kept here (the workcell journal, which maps
+  /// the printer's line counter to command indices) is never behind the wire.
+  virtual void on_host_line(std::uint64_t line_number) { (void)line_number; }
 };
 
 enum class JobState {

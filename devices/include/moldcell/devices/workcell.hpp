@@ -30,7 +30,7 @@
 //     2. a Marlin-style firmware that was not reset answers `Error:Line Number is not Last Line
 //        Number+1, Last Line: n` / `Resend: n+1`: it holds every line up to n and nothing after;
 //     3. n maps to a command index through the journalled (index, line number) of the last
-//        acknowledgement; k = next_index + (n - last_line_number);
+//        acknowledgement; k = next_index + (n - last_line_number) - (host lines in between);
 //     4. if next_index <= k <= sent_limit, the job resumes at command k after the normal handshake:
 //        every command reaches the printer exactly once. The printer kept its position,
 //        temperatures and modes (it was never reset), so nothing needs restoring.
@@ -53,8 +53,10 @@
 //   A job with a request is never started, resumed or re-run: a queued one is cancelled before it
 //   starts; one a dead controller left streaming is stopped safely by the next `workcell run`.
 //
-//   Residual assumption of step 3: between the last journalled acknowledgement and the crash the
-//   session numbered no line of its own (it does so only for M105 after a 3-30 s ok timeout).
+//   Lines the session numbers for itself between job commands (temperature polls of a printer
+//   without autoreport, the M105 of an ok timeout) are journalled durably before they are sent
+//   (JobObserver::on_host_line, Journal::host_line), and step 3 leaves those above the last
+//   acknowledgement out of the count.
 
 #include <cstddef>
 #include <cstdint>
