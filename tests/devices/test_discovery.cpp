@@ -53,7 +53,7 @@ TEST_CASE("common printer boards are recognised by VID:PID", "[discovery]") {
   }
 }
 
-TEST_CASE("an exact product id wins over the vendor-wide entry; unknown ids match nothing", "[discovery]") {
+TEST_CASE("an exact product id wins over the vendor-wide entry, unknown ids match nothing", "[discovery]") {
   const auto table = shipped_table();
   const BoardEntry* exact = table.match(0x2c99, 0x0002);
   const BoardEntry* vendor = table.match(0x2c99, 0x7777);

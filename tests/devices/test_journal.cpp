@@ -200,7 +200,7 @@ TEST_CASE("a writer killed with SIGKILL leaves valid bounds behind", "[journal]"
   CHECK(r.sent_limit <= r.next_index + 512 + 2000);
 }
 
-TEST_CASE("only one controller holds a journal; readers may look at any time", "[journal]") {
+TEST_CASE("only one controller holds a journal, readers may look at any time", "[journal]") {
   TempDir dir("moldcell-journal");
   const auto path = dir.path / "j.sqlite";
   auto first = Journal::open(path);

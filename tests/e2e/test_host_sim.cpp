@@ -229,7 +229,7 @@ TEST_CASE("F20: RX overflow bursts are recovered by resends", "[e2e][fault]") {
   print_exactly(o);
 }
 
-TEST_CASE("F21: an external reset aborts the job; it resumes from the bookmark", "[e2e][fault]") {
+TEST_CASE("F21: an external reset aborts the job, it resumes from the bookmark", "[e2e][fault]") {
   RigOptions o;
   o.faults = "reset@1500";
   auto rig = start_rig(o);
@@ -283,7 +283,7 @@ TEST_CASE("F23 F26: garbage, glued oks, NULs and Latin-1 noise", "[e2e][fault]")
   print_exactly(o);
 }
 
-TEST_CASE("F24: USB disconnect fails fast; the job resumes on the new tty", "[e2e][fault]") {
+TEST_CASE("F24: USB disconnect fails fast, the job resumes on the new tty", "[e2e][fault]") {
   RigOptions o;
   o.faults = fmt::format("disconnect@1500:{}", 0.5 * o.time_scale);  // away for 0.5 s of wall time
   o.use_link = true;
@@ -352,7 +352,7 @@ TEST_CASE("F30: M112 goes out at once, with and without the emergency parser", "
   }
 }
 
-TEST_CASE("F31: pause parks and resume returns; the job stays exact", "[e2e][pause]") {
+TEST_CASE("F31: pause parks and resume returns, the job stays exact", "[e2e][pause]") {
   RigOptions o;
   auto rig = start_rig(o);
   REQUIRE(rig);

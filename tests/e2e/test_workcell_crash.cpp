@@ -297,7 +297,7 @@ TEST_CASE("a printer that reboots when its port opens is cancelled safely after 
   CHECK(tail == std::vector<std::string>{"M104 S0", "M140 S0", "M107", "M84"});
 }
 
-TEST_CASE("moldcell workcell cancel stops the job a running controller streams; the controller ends cleanly",
+TEST_CASE("moldcell workcell cancel stops the job a running controller streams, and the controller ends cleanly",
           "[e2e][workcell]") {
   test::TempDir dir("moldcell-cell");
   Cell cell(dir.path, {"s1"}, /*reset_on_open=*/false, 3000, /*time_scale=*/100);  // seconds left to cancel in

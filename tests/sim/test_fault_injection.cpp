@@ -217,7 +217,7 @@ TEST_CASE("rerequest: every line is answered with a resend of the same line", "[
   CHECK(std::count(commands.begin(), commands.end(), "M107") == 0);
 }
 
-TEST_CASE("resend_old asks for a line far back; awol goes silent", "[sim][faults][pty]") {
+TEST_CASE("resend_old asks for a line far back, awol goes silent", "[sim][faults][pty]") {
   SimParams p = fast_params();
   p.faults = *parse_faults("resend_old@5:3,awol@6");
   SimFixture sim(p);

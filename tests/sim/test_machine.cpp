@@ -42,7 +42,7 @@ TEST_CASE("M109 reports the temperature every second while it heats, then acks",
   CHECK(s.wait_time_s == Approx(40 * std::log(178.0) + 10).epsilon(0.02));
 }
 
-TEST_CASE("M105 and M155 report temperatures; M190 heats the bed", "[sim][machine]") {
+TEST_CASE("M105 and M155 report temperatures, M190 heats the bed", "[sim][machine]") {
   SimParams p = fast_params();
   p.time_scale = 1000;
   SimFixture sim(p);
@@ -76,7 +76,7 @@ TEST_CASE("cold extrusion is refused but the head still moves", "[sim][machine]"
   CHECK(sim.printer->status().position.x == 10);
 }
 
-TEST_CASE("software endstops clamp moves to the bed; M114 reports the position", "[sim][machine]") {
+TEST_CASE("software endstops clamp moves to the bed, M114 reports the position", "[sim][machine]") {
   SimParams p = fast_params();
   p.printer.bed_x_mm = 180;
   SimFixture sim(p);
@@ -95,7 +95,7 @@ TEST_CASE("software endstops clamp moves to the bed; M114 reports the position",
   CHECK(sim.printer->record().summary.homing_time_s > 180.0 / 50);
 }
 
-TEST_CASE("M112 halts the printer; it answers nothing until it is reset by reopening", "[sim][machine]") {
+TEST_CASE("M112 halts the printer, it answers nothing until it is reset by reopening", "[sim][machine]") {
   SimFixture sim(fast_params());
   sim.client->send(1, "M109 S200");  // blocks the queue: only the emergency parser sees M112
   sim.client->write_raw("M112\n");

@@ -149,7 +149,7 @@ TEST_CASE("oks come as queue slots free: the planner and the command ring fill",
   CHECK(rec.summary.rx_bytes_dropped == 0);
 }
 
-TEST_CASE("without ADVANCED_OK the ok is bare; unknown commands are echoed", "[sim][pty]") {
+TEST_CASE("without ADVANCED_OK the ok is bare, unknown commands are echoed", "[sim][pty]") {
   SimParams p = fast_params();
   p.advanced_ok = false;
   SimFixture sim(p);
