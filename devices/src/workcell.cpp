@@ -183,6 +183,7 @@ namespace {
 struct PrinterEntry {
   std::string name, port, profile, material;
   bool continuous = false;
+  double temperature_interval_s = 2;
 };
 void describe(PrinterEntry& p, core::FieldVisitor& v) {
   v.field("name", p.name);
@@ -190,6 +191,7 @@ void describe(PrinterEntry& p, core::FieldVisitor& v) {
   v.field("profile", p.profile);
   v.field("material", p.material);
   v.field("continuous", p.continuous);
+  v.field("temperature_interval_s", p.temperature_interval_s, {0, 60});
 }
 
 struct JobEntry {
@@ -272,6 +274,7 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
     p.port = e.port;
     p.material = e.material;
     p.continuous = e.continuous;
+    p.temperature_interval_s = e.temperature_interval_s;
     if (!e.profile.empty()) {
       p.profile_path = resolve(base, e.profile);
       auto prof = core::load_printer_profile(p.profile_path);

@@ -170,6 +170,7 @@ struct WorkcellRunner::Impl {
     sp.transport.dtr = params.dtr;
     sp.transport.rts = params.dtr;
     sp.profile = cell.printers[p].profile;
+    sp.protocol.temperature_interval_s = cell.printers[p].temperature_interval_s;
     sp.handshake_timeout_s = params.handshake_timeout_s;
     auto s = PrinterSession::open(sp);
     if (!s) {

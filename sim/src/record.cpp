@@ -18,6 +18,7 @@ void describe(Dialect& d, core::FieldVisitor& v) {
   v.field("wait_interval_s", d.wait_interval_s, {0, 60});
   v.field("reset_on_open", d.reset_on_open);
   v.field("boot_delay_s", d.boot_delay_s, {0, 10});
+  v.field("autoreport_temp", d.autoreport_temp);
   v.field("usb_powered", d.usb_powered);
 }
 

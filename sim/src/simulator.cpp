@@ -1196,6 +1196,7 @@ class SimulatedPrinter::Impl {
         emit(std::string(gc.args.substr(0, 2) == "E1" ? "echo:" : "") + std::string(gc.args), t);
         return complete(t);
       case 155:
+        if (!p_.dialect.autoreport_temp) return unknown(c, t);
         autoreport_s_ = std::clamp(gc.get('S', 0), 0.0, 60.0);
         autoreport_next_ = autoreport_s_ > 0 ? t + autoreport_s_ / scale_ : kInf;
         return complete(t);
@@ -1262,7 +1263,7 @@ class SimulatedPrinter::Impl {
          t);
     const std::pair<const char*, bool> caps[] = {
         {"SERIAL_XON_XOFF", false},       {"BINARY_FILE_TRANSFER", false}, {"EEPROM", false},
-        {"VOLUMETRIC", false},            {"AUTOREPORT_POS", false},       {"AUTOREPORT_TEMP", true},
+        {"VOLUMETRIC", false},            {"AUTOREPORT_POS", false},       {"AUTOREPORT_TEMP", p_.dialect.autoreport_temp},
         {"PROGRESS", false},              {"PRINT_JOB", true},             {"AUTOLEVEL", false},
         {"RUNOUT", false},                {"Z_PROBE", false},              {"LEVELING_DATA", false},
         {"BUILD_PERCENT", true},          {"SOFTWARE_POWER", false},       {"TOGGLE_LIGHTS", false},

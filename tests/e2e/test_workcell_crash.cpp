@@ -126,7 +126,7 @@ struct Cell {
   std::map<std::string, pid_t> sims;
 
   Cell(const std::filesystem::path& d, std::vector<std::string> printer_names, bool reset_on_open, int moves,
-       double time_scale = 500)
+       double time_scale = 500, bool autoreport = true, double temperature_interval_s = 2)
       : dir(d), file(d / "cell.json"), journal(d / "cell.json.journal.sqlite"), names(std::move(printer_names)) {
     const std::string gcode = make_job(moves);
     std::ofstream(d / "part.gcode") << gcode;
@@ -140,8 +140,11 @@ struct Cell {
            {"port", (d / (n + ".tty")).string()},
            {"profile", "printer.json"},
            {"material", "PLA"},
+           {"temperature_interval_s", temperature_interval_s},
            // reset_on_open false: a native-USB board; true: an AVR/CH340 board that reboots on open.
-           {"sim", {{"time_scale", time_scale}, {"dialect", {{"reset_on_open", reset_on_open}}}}}});
+           {"sim",
+            {{"time_scale", time_scale},
+             {"dialect", {{"reset_on_open", reset_on_open}, {"autoreport_temp", autoreport}}}}}});
     cell["jobs"].push_back({{"name", "part"}, {"gcode", "part.gcode"}, {"copies", names.size()}});
     std::ofstream(file) << cell.dump(2);
   }
@@ -263,6 +266,32 @@ TEST_CASE("SIGKILL of the workcell controller mid-job: the journal brackets each
     CHECK(rec.job.size() == cell.program.commands.size());
     CHECK(rec.job == cell.program.commands);
   }
+}
+
+TEST_CASE("SIGKILL while the host polls temperatures between job lines: the restart leaves the polls out and "
+          "resumes exactly",
+          "[e2e][workcell][slow]") {
+  test::TempDir dir("moldcell-cell");
+  // No autoreport: the session numbers an M105 of its own every 20 ms, so the lines the printer
+  // holds past the last journalled acknowledgement are job commands and polls, mixed.
+  Cell cell(dir.path, {"poll"}, /*reset_on_open=*/false, 4000, 500, /*autoreport=*/false, 0.02);
+  cell.start_sims();
+  cell.run_and_kill();
+  const auto before = cell.jobs_by_printer().at("poll");
+  REQUIRE(before.state == devices::JournalJobState::Printing);
+  const pid_t second = spawn({"workcell", "run", cell.file.string()}, dir.path / "run2.log");
+  const int rc = wait_exit(second, 120);
+  INFO(slurp(dir.path / "run2.log"));
+  REQUIRE(rc == 0);
+  const auto after = cell.jobs_by_printer().at("poll");
+  CHECK(after.state == devices::JournalJobState::Done);
+  CHECK(after.attempts == 2);
+  auto recovered = cell.events_of_kind("recovered");
+  cell.stop_sims();
+  const Record rec = read_record(dir.path / "poll.jsonl");
+  REQUIRE(recovered.count(before.name));
+  CHECK(recovered[before.name].find(fmt::format("holds commands [0, {})", rec.before_restart)) != std::string::npos);
+  CHECK(rec.job == cell.program.commands);
 }
 
 TEST_CASE("a printer that reboots when its port opens is cancelled safely after a controller crash, never "

@@ -115,6 +115,9 @@ struct WorkcellPrinter {
   /// Take another job after finishing one (a belt printer, or an ejection script in end_gcode).
   /// false: one job per run, because somebody has to clear the bed. Default false.
   bool continuous = false;
+  /// Temperature autoreport interval (M155), or poll interval (numbered M105 between job lines)
+  /// for a firmware without autoreport, s; 0 = none. Range 0..60; default 2.
+  double temperature_interval_s = 2;
 };
 
 struct WorkcellJob {

@@ -146,6 +146,9 @@ struct Dialect {
   /// Bootloader window after a reset during which input is discarded, simulated s; range 0..10;
   /// default 0.
   double boot_delay_s = 0;
+  /// Offer temperature autoreports (Cap:AUTOREPORT_TEMP, M155). false: an older build that
+  /// answers M155 as an unknown command, so a host polls with M105. Default true.
+  bool autoreport_temp = true;
   /// The board is powered over USB: a disconnect fault cuts its power, so its queue, position
   /// and heaters are lost and it boots again when it reappears. false: a board with its own
   /// supply, which keeps executing what it holds while the link is away and keeps its line
