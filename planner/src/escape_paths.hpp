@@ -14,16 +14,21 @@
 
 namespace moldcell::planner {
 
-/// Euclidean distances (mm) of every point and every edge midpoint to M. Midpoints farther than
-/// 4 edge lengths from M take the mean of the two ends (error < edge/32, except across the medial
-/// axis, where it is under half an edge).
+/// Euclidean distances (mm) of every point and every edge midpoint to M. Points: exact (tree
+/// queries, each hinted by a neighbour nearer to M). Midpoints within 4 edge lengths of M: the
+/// nearest of the faces of M around the ends' closest points (an upper bound; on igea it differs
+/// from the exact distance as little as the far-field rule below, mean 0.25% of an edge). Farther
+/// midpoints take the mean of the two ends (error < edge/32, except across the medial axis, where
+/// it is under half an edge).
 struct DistanceField {
   std::vector<double> point;
   std::vector<double> edge_midpoint;
 };
-/// Parallel (TBB) closest-point queries; object points get 0. Errors: Cancelled.
+/// `object_mesh` is M with its vertices numbered as the volume's object points (the first
+/// points). Parallel (TBB); object points get 0. Errors: Cancelled.
 core::Result<DistanceField> distance_to_object(const TetVolume& volume, const EdgeGraph& graph,
-                                               const SurfaceIndex& object, core::Progress& progress);
+                                               const SurfaceIndex& object, const core::Mesh& object_mesh,
+                                               core::Progress& progress);
 
 struct EscapePaths {
   ShortestPathForest forest;

@@ -238,7 +238,7 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   const auto tet_edges = tet_edge_ids(graph, vol.tets);
   out.edges = graph.edges.size();
   const SurfaceIndex object_index(object);
-  auto distance = distance_to_object(vol, graph, object_index, progress);
+  auto distance = distance_to_object(vol, graph, object_index, object, progress);
   if (!distance) return tl::unexpected(distance.error());
   const core::Mesh hull_mesh = hull_surface_mesh(vol);
   const SurfaceIndex hull_index(hull_mesh);
