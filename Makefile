@@ -36,9 +36,11 @@ test-release: build
 	ctest --test-dir $(BUILD) --output-on-failure -j2 --timeout 1800
 
 # The readers, validation, repair and the broken-file corpus (through the CLI) under ASan +
-# UBSan: core and its subcommands only.
+# UBSan: core and its subcommands only, at -O1 (instrumented CGAL and OpenVDB at -O3 cost twice
+# the compile time).
 test-sanitize: deps
-	cmake -S . -B $(ASAN_BUILD) -DCMAKE_BUILD_TYPE=Release -DMOLDCELL_SANITIZE=ON -DMOLDCELL_BENCH=OFF \
+	cmake -S . -B $(ASAN_BUILD) -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1 -DNDEBUG" \
+	  -DMOLDCELL_SANITIZE=ON -DMOLDCELL_BENCH=OFF \
 	  -DMOLDCELL_MODULES=core -DMOLDCELL_TEST_MODULES=core
 	cmake --build $(ASAN_BUILD) -j$(JOBS) --target moldcell core_tests
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \

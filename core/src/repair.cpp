@@ -32,6 +32,7 @@ void describe(RepairParams& p, FieldVisitor& v) {
   v.field("fill_internal_voids", p.fill_internal_voids);
   v.field("voxel_fallback", p.voxel_fallback);
   v.field("voxel_size_rel", p.voxel_size_rel, {1e-4, 0.05});
+  v.field("voxel_adaptivity", p.voxel_adaptivity, {0, 1});
 }
 
 namespace {
@@ -330,12 +331,22 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
                   fmt::format("{} remain after repair; allow the voxel fallback to rebuild the surface",
                               remaining_problems(*report)));
     const std::string why = remaining_problems(*report);
-    double voxel = params.voxel_size_rel * diagonal;
-    // A voxel surface can (rarely) pinch where two sheets pass within a voxel: retry finer.
-    for (int attempt = 0; attempt < 3; ++attempt, voxel *= 0.85) {
+    // First the adaptive surface (far fewer triangles). Adaptive merging can fold a thin feature
+    // onto itself, and a voxel surface can (rarely) pinch where two sheets pass within a voxel:
+    // then retry without adaptivity, and finer.
+    struct Attempt {
+      double voxel_mm, adaptivity;
+    };
+    const double voxel = params.voxel_size_rel * diagonal;
+    std::vector<Attempt> attempts;
+    if (params.voxel_adaptivity > 0) attempts.push_back({voxel, params.voxel_adaptivity});
+    for (double v = voxel; attempts.size() < (params.voxel_adaptivity > 0 ? 4u : 3u); v *= 0.85)
+      attempts.push_back({v, 0.0});
+    for (const auto& attempt : attempts) {
       if (progress) progress->update("voxel remesh", 0.0);
       // The hole-filled surface when it is closed (its inside is well defined), else the input.
-      auto vr = voxel_remesh(report->boundary_edges == 0 ? work : welded_input, voxel, progress);
+      auto vr = voxel_remesh(report->boundary_edges == 0 ? work : welded_input, attempt.voxel_mm,
+                             attempt.adaptivity, progress);
       if (!vr) return tl::unexpected(vr.error());
       round_to_float(vr->mesh);
       auto vrep = validate(vr->mesh, vp, progress);
@@ -347,7 +358,7 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
       }
       if (flawless(*vrep)) {
         out.actions.push_back(fmt::format("rebuilt the surface from a {:.3f} mm voxel level set because {} remained",
-                                          voxel, why));
+                                          attempt.voxel_mm, why));
         out.voxel_remeshed = true;
         out.voxel_size_mm = vr->voxel_size_mm;
         out.voxel_volume_mm3 = vr->level_set_volume_mm3;
@@ -355,7 +366,8 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
         report = std::move(vrep);
         break;
       }
-      log->info("voxel remesh at {:.3f} mm left: {}", voxel, remaining_problems(*vrep));
+      log->info("voxel remesh at {:.3f} mm, adaptivity {} left: {}", attempt.voxel_mm, attempt.adaptivity,
+                remaining_problems(*vrep));
     }
     if (!flawless(*report))
       return fail(ErrorCode::Unrepairable, fmt::format("{} remain even after a voxel remesh", why));

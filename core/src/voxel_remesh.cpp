@@ -24,9 +24,12 @@ struct Interrupter {
 
 }  // namespace
 
-Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, Progress* progress) {
+Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, double adaptivity,
+                                       Progress* progress) {
   if (!(voxel_size_mm > 0) || !std::isfinite(voxel_size_mm))
     return fail(ErrorCode::InvalidArgument, "voxel size must be a positive number of millimetres");
+  if (!(adaptivity >= 0 && adaptivity <= 1))
+    return fail(ErrorCode::InvalidArgument, "voxel adaptivity must lie in [0, 1]");
   const BBox box = bounding_box(mesh);
   const double cells = box.diagonal() / voxel_size_mm;
   if (cells > 20000)
@@ -60,7 +63,7 @@ Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, P
     std::vector<openvdb::Vec3s> out_points;
     std::vector<openvdb::Vec3I> out_triangles;
     std::vector<openvdb::Vec4I> out_quads;
-    openvdb::tools::volumeToMesh(*grid, out_points, out_triangles, out_quads, 0.0, 0.0, true);
+    openvdb::tools::volumeToMesh(*grid, out_points, out_triangles, out_quads, 0.0, adaptivity, true);
 
     VoxelRemeshResult r;
     r.voxel_size_mm = voxel_size_mm;

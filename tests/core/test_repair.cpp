@@ -77,6 +77,17 @@ TEST_CASE("overlapping shells become their union by the voxel fallback", "[repai
   CHECK(r.after.volume_mm3 == Approx(expected).epsilon(0.03));  // the spheres are faceted
 }
 
+TEST_CASE("the adaptive voxel surface has far fewer triangles and the same volume", "[repair]") {
+  core::RepairParams uniform;
+  uniform.voxel_adaptivity = 0;
+  const auto fine = repaired("bad/self_intersecting_shells.stl", uniform);
+  const auto adaptive = repaired("bad/self_intersecting_shells.stl");
+  REQUIRE(fine.voxel_remeshed);
+  REQUIRE(adaptive.voxel_remeshed);
+  CHECK(adaptive.after.triangles * 5 < fine.after.triangles);
+  CHECK(adaptive.after.volume_mm3 == Approx(fine.after.volume_mm3).epsilon(0.005));
+}
+
 TEST_CASE("an open surface is refused, not voxelised into nonsense", "[repair]") {
   core::Mesh half_cube = test::cube(20);
   half_cube.triangles.resize(6);  // three of the six sides: a U-shaped sheet

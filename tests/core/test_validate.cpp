@@ -89,7 +89,7 @@ TEST_CASE("duplicate faces: every facet three times", "[validate]") {
   CHECK(r.nonmanifold_edges > 0);
 }
 
-TEST_CASE("the teapot's small openings are fillable; a sheet is rejected with the reason", "[validate]") {
+TEST_CASE("the teapot's small openings are fillable, a sheet is rejected with the reason", "[validate]") {
   const auto teapot = inspect("bad/real/teapot.obj");
   CHECK(teapot.boundary_edges > 0);
   CHECK(teapot.verdict == core::Verdict::Repairable);

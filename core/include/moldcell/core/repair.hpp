@@ -33,6 +33,10 @@ struct RepairParams {
   /// Voxel size of the fallback as a fraction of the bbox diagonal. Range 1e-4..0.05, default 0.002
   /// (0.26 mm on a 100 mm part: well under a 0.4 mm nozzle).
   double voxel_size_rel = 0.002;
+  /// How far the voxel surface may merge flat regions into larger triangles (OpenVDB's
+  /// adaptivity; 0 keeps one quad per voxel face crossed). Range 0..1, default 0.05: a
+  /// fraction of the triangles, the shape unchanged within a fraction of a voxel.
+  double voxel_adaptivity = 0.05;
 };
 void describe(RepairParams& p, FieldVisitor& v);
 
@@ -56,7 +60,9 @@ struct VoxelRemeshResult {
 };
 
 /// Voxel remesh through an OpenVDB narrow-band level set (union of all shells, self-intersections
-/// resolved). Errors: InvalidArgument (voxel size), Internal (OpenVDB), Cancelled.
-Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, Progress* progress = nullptr);
+/// resolved), meshed with the given adaptivity (0..1, see RepairParams). Errors: InvalidArgument
+/// (voxel size, adaptivity), Internal (OpenVDB), Cancelled.
+Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, double adaptivity = 0,
+                                       Progress* progress = nullptr);
 
 }  // namespace moldcell::core
