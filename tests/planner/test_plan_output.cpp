@@ -297,7 +297,7 @@ TEST_CASE("volume.vtu: tets, side and piece labels and cut masks parse back", "[
   }
 }
 
-TEST_CASE("volume.vtu: unlabelled volumes leave the label arrays out; bad sizes are refused", "[plan_output]") {
+TEST_CASE("volume.vtu: unlabelled volumes leave the label arrays out, bad sizes are refused", "[plan_output]") {
   const auto grid = test::make_grid(2);
   const auto path = temp_dir() / "bare.vtu";
   REQUIRE(write_volume_vtu(path, grid.volume, {}));
