@@ -1,6 +1,9 @@
-# One Catch2 binary per module; the include-rule check; the bad-file corpus through the CLI.
+# One Catch2 binary per module; the include-rule and test-name checks.
 add_test(NAME include_rules
   COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_includes.cmake)
+
+add_test(NAME test_names
+  COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_test_names.cmake)
 
 add_library(moldcell_test_main STATIC test_main.cpp)
 target_link_libraries(moldcell_test_main PUBLIC Catch2::Catch2)
