@@ -7,6 +7,11 @@ add_test(NAME test_names
 
 add_library(moldcell_test_main STATIC test_main.cpp)
 target_link_libraries(moldcell_test_main PUBLIC Catch2::Catch2)
+if(MOLDCELL_SANITIZE)
+  # g++ 12 under ASan at -O1 warns inside libstdc++'s <regex> as Catch2's main instantiates it
+  # (a false positive of the optimiser); our own code stays -Wall -Wextra clean.
+  set_source_files_properties(test_main.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+endif()
 target_compile_definitions(moldcell_test_main PUBLIC
   MOLDCELL_MODELS_DIR="${MOLDCELL_MODELS_DIR}"
   MOLDCELL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
