@@ -244,29 +244,22 @@ std::string remaining_problems(const MeshReport& r) {
 namespace detail {
 
 double hole_patch_area(const std::vector<Vec3>& loop) {
+  auto area = [](const Vec3& p, const Vec3& q, const Vec3& r) { return norm(cross(q - p, r - p)) / 2; };
   std::vector<Point> polyline;
   polyline.reserve(loop.size());
   for (const auto& p : loop) polyline.emplace_back(p.x, p.y, p.z);
   std::vector<CGAL::Triple<int, int, int>> patch;
   PMP::triangulate_hole_polyline(polyline, std::back_inserter(patch));
-  auto area = [&](std::size_t a, std::size_t b, std::size_t c) {
-    return norm(cross(loop[b] - loop[a], loop[c] - loop[a])) / 2;
-  };
   double total = 0;
-  if (!patch.empty()) {
-    for (const auto& t : patch)
-      total += area(static_cast<std::size_t>(t.first), static_cast<std::size_t>(t.second),
-                    static_cast<std::size_t>(t.third));
-    return total;
-  }
+  for (const auto& t : patch)
+    total += area(loop[static_cast<std::size_t>(t.first)], loop[static_cast<std::size_t>(t.second)],
+                  loop[static_cast<std::size_t>(t.third)]);
+  if (!patch.empty()) return total;
   // No triangulation (a degenerate loop): a fan from the centroid bounds the patch from above.
   Vec3 centre{};
   for (const auto& p : loop) centre += p;
   centre = centre * (1.0 / static_cast<double>(loop.size()));
-  for (std::size_t i = 0; i < loop.size(); ++i) {
-    const Vec3 a = loop[i] - centre, b = loop[(i + 1) % loop.size()] - centre;
-    total += norm(cross(a, b)) / 2;
-  }
+  for (std::size_t i = 0; i < loop.size(); ++i) total += area(centre, loop[i], loop[(i + 1) % loop.size()]);
   return total;
 }
 
@@ -340,8 +333,8 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
     const double voxel = params.voxel_size_rel * diagonal;
     std::vector<Attempt> attempts;
     if (params.voxel_adaptivity > 0) attempts.push_back({voxel, params.voxel_adaptivity});
-    for (double v = voxel; attempts.size() < (params.voxel_adaptivity > 0 ? 4u : 3u); v *= 0.85)
-      attempts.push_back({v, 0.0});
+    double uniform = voxel;
+    for (int i = 0; i < 3; ++i, uniform *= 0.85) attempts.push_back({uniform, 0.0});
     for (const auto& attempt : attempts) {
       if (progress) progress->update("voxel remesh", 0.0);
       // The hole-filled surface when it is closed (its inside is well defined), else the input.
