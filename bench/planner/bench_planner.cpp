@@ -97,11 +97,11 @@ int main(int argc, char** argv) {
         total += t.seconds;
       }
       times["total"].push_back(total);
-      times["(TetGen own, overlapping)"].push_back(layout->tetrahedra_s);
+      times["(mold volume thread, overlapping)"].push_back(layout->tetrahedra_s);
       last = std::move(*layout);
     }
     order.push_back("total");
-    order.push_back("(TetGen own, overlapping)");
+    order.push_back("(mold volume thread, overlapping)");
     const auto tets = last.volume.volume.tets.size();
     std::printf("%s\n", path.c_str());
     std::printf("  input triangles    %zu\n", mesh.triangles.size());

@@ -11,15 +11,14 @@
 
 #include "surface_index.hpp"
 #include "union_find.hpp"
+#include "volume_seeds.hpp"
 
 namespace moldcell::planner {
 
 void describe(MoldVolumeParams& p, core::FieldVisitor& v) {
   v.field("mold_margin_mm", p.mold_margin_mm, {.min = 1, .max = 200});
   v.field("hull_edge_factor", p.hull_edge_factor, {.min = 1, .max = 20});
-  v.field("max_radius_edge_ratio", p.max_radius_edge_ratio, {.min = 1.1, .max = 4});
-  v.field("min_dihedral_deg", p.min_dihedral_deg, {.min = 0, .max = 18});
-  v.field("max_volume_factor", p.max_volume_factor, {.min = 0.5, .max = 1000});
+  v.field("lattice_edge_factor", p.lattice_edge_factor, {.min = 1, .max = 20});
 }
 
 namespace {
@@ -157,8 +156,8 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
     if (a > best_area[s]) best_area[s] = a, best_face[s] = static_cast<std::int32_t>(f);
   }
   std::vector<Vec3> holes;
+  const SurfaceIndex index(object);
   {
-    const SurfaceIndex index(object);
     const double tiny = 1e-7 * core::bounding_box(object).diagonal();
     for (int s = 0; s < shells; ++s) {
       if (best_face[s] < 0) return core::fail(core::ErrorCode::InvalidMesh, "a shell of the surface has no area");
@@ -174,16 +173,24 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   }
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
+  VolumeSeedParams seed_params;
+  seed_params.lattice_edge_mm = edge_mm * params.lattice_edge_factor;
+  const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), seed_params);
+  if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
+
+  // Points: M's vertices, then ∂H's, then the seeds (those inside M end up in no tet).
   tetgenio in;
   const auto n_object = static_cast<int>(object.vertices.size());
   const auto n_hull = static_cast<int>(hull.vertices.size());
   in.firstnumber = 0;
-  in.numberofpoints = n_object + n_hull;
+  in.numberofpoints = n_object + n_hull + static_cast<int>(seeds.points.size());
   in.pointlist = new REAL[3 * in.numberofpoints];
   for (int i = 0; i < n_object; ++i)
     for (int a = 0; a < 3; ++a) in.pointlist[3 * i + a] = object.vertices[i][a];
   for (int i = 0; i < n_hull; ++i)
     for (int a = 0; a < 3; ++a) in.pointlist[3 * (n_object + i) + a] = hull.vertices[i][a];
+  for (std::size_t i = 0; i < seeds.points.size(); ++i)
+    for (int a = 0; a < 3; ++a) in.pointlist[3 * (n_object + n_hull + i) + a] = seeds.points[i][a];
   const auto n_faces = object.triangles.size() + hull.triangles.size();
   in.numberoffacets = static_cast<int>(n_faces);
   in.facetlist = new tetgenio::facet[n_faces];
@@ -206,9 +213,9 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   for (std::size_t h = 0; h < holes.size(); ++h)
     for (int a = 0; a < 3; ++a) in.holelist[3 * h + a] = holes[h][a];
 
-  const double regular_volume = edge_mm * edge_mm * edge_mm / (6.0 * std::numbers::sqrt2);
-  std::string switches = fmt::format("pYq{:.3f}/{:.2f}a{:.6g}nzQ", params.max_radius_edge_ratio,
-                                     params.min_dihedral_deg, regular_volume * params.max_volume_factor);
+  // The constrained Delaunay tetrahedralisation of the seeded PLC: no quality refinement (the seeds
+  // do its work), no Steiner points on M or ∂H (-Y), neighbours (-n), zero-based (-z).
+  const std::string switches = "pYnzQ";
   tetgenbehavior behaviour;
   std::vector<char> sw(switches.begin(), switches.end());
   sw.push_back('\0');
@@ -227,26 +234,38 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   if (out.numberoftetrahedra == 0 || out.numberofcorners != 4)
     return core::fail(core::ErrorCode::Internal, "TetGen produced no tetrahedra");
 
+  // Seeds that no tet uses (a wrong inside guess put them inside M, which TetGen carved away) are
+  // dropped and the points renumbered; M's and ∂H's points keep their indices.
+  const auto n_points = static_cast<std::size_t>(out.numberofpoints);
+  const auto n_tets = static_cast<std::size_t>(out.numberoftetrahedra);
+  std::vector<std::int32_t> renumber(n_points, -1);
+  for (std::size_t c = 0; c < 4 * n_tets; ++c) renumber[out.tetrahedronlist[c]] = 0;
+  std::size_t used = 0;
+  for (std::size_t i = 0; i < n_points; ++i) {
+    if (renumber[i] < 0 && i < static_cast<std::size_t>(n_object + n_hull))
+      return core::fail(core::ErrorCode::Internal, "TetGen left a vertex of M or of the hull outside every tet");
+    if (renumber[i] >= 0) renumber[i] = static_cast<std::int32_t>(used++);
+  }
   MoldVolume result;
   auto& vol = result.volume;
-  const auto n_points = static_cast<std::size_t>(out.numberofpoints);
-  vol.points.resize(n_points);
-  vol.point_kind.assign(n_points, static_cast<std::uint8_t>(PointKind::Interior));
+  vol.points.resize(used);
+  vol.point_kind.assign(used, static_cast<std::uint8_t>(PointKind::Interior));
   for (std::size_t i = 0; i < n_points; ++i) {
-    vol.points[i] = {out.pointlist[3 * i], out.pointlist[3 * i + 1], out.pointlist[3 * i + 2]};
+    if (renumber[i] < 0) continue;
+    const auto j = static_cast<std::size_t>(renumber[i]);
+    vol.points[j] = {out.pointlist[3 * i], out.pointlist[3 * i + 1], out.pointlist[3 * i + 2]};
     if (i < static_cast<std::size_t>(n_object))
-      vol.point_kind[i] = static_cast<std::uint8_t>(PointKind::Object);
+      vol.point_kind[j] = static_cast<std::uint8_t>(PointKind::Object);
     else if (i < static_cast<std::size_t>(n_object + n_hull))
-      vol.point_kind[i] = static_cast<std::uint8_t>(PointKind::Hull);
+      vol.point_kind[j] = static_cast<std::uint8_t>(PointKind::Hull);
   }
-  const auto n_tets = static_cast<std::size_t>(out.numberoftetrahedra);
   vol.tets.resize(n_tets);
   result.tet_neighbors.resize(n_tets);
   for (std::size_t t = 0; t < n_tets; ++t) {
     auto& tet = vol.tets[t];
     auto& nb = result.tet_neighbors[t];
     for (int k = 0; k < 4; ++k) {
-      tet[k] = static_cast<std::uint32_t>(out.tetrahedronlist[4 * t + k]);
+      tet[k] = static_cast<std::uint32_t>(renumber[out.tetrahedronlist[4 * t + k]]);
       nb[k] = out.neighborlist[4 * t + k];
     }
     const auto& p = vol.points;
@@ -281,6 +300,8 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
                                   vol.object_faces.size(), vol.hull_faces.size(), object.triangles.size(),
                                   hull.triangles.size()));
   result.object_shells = shells;
+  result.layer_seeds = seeds.layer + seeds.hull_layer;
+  result.lattice_seeds = seeds.lattice;
   result.hull_diagonal_mm = core::bounding_box(hull).diagonal();
   progress.update("tetrahedra", 1.0);
   return result;

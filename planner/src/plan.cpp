@@ -327,6 +327,8 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
                  {"target_edge_mm", layout.target_edge_mm},
                  {"object_shells", layout.volume.object_shells},
                  {"volume_points", vol.points.size()},
+                 {"volume_layer_seeds", layout.volume.layer_seeds},
+                 {"volume_lattice_seeds", layout.volume.lattice_seeds},
                  {"tets", vol.tets.size()},
                  {"edges", layout.edges},
                  {"hull_faces", vol.hull_faces.size()},
@@ -346,7 +348,7 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
   }
   times["total"] = total;
   j["times_s"] = times;
-  j["tetgen_wall_s"] = layout.tetrahedra_s;  // overlaps "parting directions"
+  j["mold_volume_wall_s"] = layout.tetrahedra_s;  // seeds and TetGen; overlaps "parting directions"
   const auto& q = layout.quality;
   json pieces = json::array();
   for (const auto& p : q.topology.pieces)

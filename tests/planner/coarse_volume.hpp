@@ -30,7 +30,7 @@ inline const Volume& coarse_volume(const std::string& model) {
   auto surface = analysis_surface(mesh, coarse, none);
   REQUIRE(surface.has_value());
   MoldVolumeParams params;
-  params.max_volume_factor = 200;
+  params.lattice_edge_factor = 5;
   auto mold = build_mold_volume(surface->mesh, surface->target_edge_mm, params, none);
   REQUIRE(mold.has_value());
   REQUIRE(check_invariants(mold->volume).empty());

@@ -20,7 +20,7 @@ inline core::Mesh load_model(const std::string& relative) {
 inline PlanParams coarse_params() {
   PlanParams p;
   p.analysis.target_edge_rel = 0.03;
-  p.volume.max_volume_factor = 100;
+  p.volume.lattice_edge_factor = 4;
   p.directions.direction_samples = 64;
   p.directions.visibility_samples = 3000;
   p.compare_unweighted = false;

@@ -1,7 +1,11 @@
 #pragma once
 // The mold volume O: ∂H = convex hull of the object offset by the mold margin, resampled to a
 // near-uniform triangulation, and a TetGen tetrahedral mesh of the space between ∂H and the
-// analysis surface M with M a subcomplex (no Steiner points on either surface: -Y).
+// analysis surface M with M a subcomplex (no Steiner points on either surface: -Y). The interior
+// points are placed before TetGen runs (boundary layers over M and under ∂H, a BCC lattice
+// between them; volume_seeds.hpp), and TetGen builds their constrained Delaunay
+// tetrahedralisation: its own quality refinement inserted them one at a time at about 13,000
+// points a second, 4–5× slower than the whole seeded run.
 
 #include <array>
 #include <cstdint>
@@ -22,14 +26,10 @@ struct MoldVolumeParams {
   /// Edge length of the resampled hull triangulation as a multiple of the analysis edge length.
   /// Range [1, 20], default 3 (the hull region needs no fine tets).
   double hull_edge_factor = 3.0;
-  /// TetGen quality bound: largest radius-edge ratio (-q). Range [1.1, 4], default 1.4.
-  double max_radius_edge_ratio = 1.4;
-  /// TetGen quality bound: smallest dihedral angle, degrees (-q.../angle). Range [0, 18], default 12.
-  double min_dihedral_deg = 12.0;
-  /// Largest tet volume as a multiple of the volume of a regular tet with the analysis edge
-  /// length (-a). Range [0.5, 1000], default 8 (tets grow away from M, where the analysis needs
-  /// less resolution).
-  double max_volume_factor = 8.0;
+  /// Cube side of the BCC lattice that fills the volume away from M and ∂H, as a multiple of the
+  /// analysis edge length (its tets have edges of 0.87 and 1 × the side). Range [1, 20], default
+  /// 1.75 (tets twice the analysis size away from M, where the analysis needs less resolution).
+  double lattice_edge_factor = 1.75;
 };
 void describe(MoldVolumeParams& p, core::FieldVisitor& v);
 
@@ -40,6 +40,8 @@ struct MoldVolume {
   /// Per object face, its shell (connected component of M), 0-based.
   std::vector<std::int32_t> object_face_shell;
   int object_shells = 0;
+  std::size_t layer_seeds = 0;    ///< seed points of the boundary layers given to TetGen
+  std::size_t lattice_seeds = 0;  ///< and of the lattice
   double hull_diagonal_mm = 0;  ///< bounding-box diagonal of ∂H
 };
 

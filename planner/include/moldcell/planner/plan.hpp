@@ -77,7 +77,7 @@ struct CutLayout {
   /// Wall time of each stage in order (they add up to the total). "tetrahedra" is the wait for
   /// TetGen after the direction search, which runs at the same time.
   std::vector<StageTime> times;
-  double tetrahedra_s = 0;  ///< TetGen's own wall time (overlapping "parting directions")
+  double tetrahedra_s = 0;  ///< wall time of the mold volume (seeds and TetGen), overlapping "parting directions"
   /// Cut edges: parting surface, additional membranes from the paper's test (before pruning; see
   /// `completion` for what was pruned and added), and all edges of the volume.
   std::size_t parting_edges = 0, additional_edges = 0, edges = 0;
