@@ -2,13 +2,14 @@
 #include <moldcell/planner/analysis_surface.hpp>
 
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
-#include <CGAL/Polygon_mesh_processing/self_intersections.h>
 #include <CGAL/Surface_mesh.h>
 #include <CGAL/Surface_mesh_simplification/Policies/Edge_collapse/Bounded_normal_change_placement.h>
 #include <CGAL/Surface_mesh_simplification/Policies/Edge_collapse/Edge_length_cost.h>
 #include <CGAL/Surface_mesh_simplification/Policies/Edge_collapse/Edge_length_stop_predicate.h>
 #include <CGAL/Surface_mesh_simplification/Policies/Edge_collapse/Midpoint_placement.h>
 #include <CGAL/Surface_mesh_simplification/edge_collapse.h>
+
+#include <moldcell/core/validate.hpp>
 
 namespace moldcell::planner {
 
@@ -70,11 +71,6 @@ core::Result<AnalysisSurface> analysis_surface(const core::Mesh& mesh, const Ana
                          .get_placement(SMS::Bounded_normal_change_placement<SMS::Midpoint_placement<SurfaceMesh>>()));
   if (cancelled) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
   progress.update("analysis surface", 0.8);
-  if (CGAL::Polygon_mesh_processing::does_self_intersect<CGAL::Parallel_if_available_tag>(sm)) {
-    out.mesh = mesh;
-    out.decimation_rejected = true;
-    return out;
-  }
   sm.collect_garbage();
   core::Mesh result;
   result.vertices.reserve(sm.number_of_vertices());
@@ -87,6 +83,14 @@ core::Result<AnalysisSurface> analysis_surface(const core::Mesh& mesh, const Ana
     int k = 0;
     for (auto v : CGAL::vertices_around_face(sm.halfedge(f), sm)) t[k++] = static_cast<std::uint32_t>(v.idx());
     result.triangles.push_back(t);
+  }
+  // Collapses can fold the surface onto itself where two parts are close; TetGen needs it clean.
+  auto crossings = core::count_self_intersections(result, &progress);
+  if (!crossings) return tl::unexpected(crossings.error());
+  if (*crossings > 0) {
+    out.mesh = mesh;
+    out.decimation_rejected = true;
+    return out;
   }
   out.mesh = std::move(result);
   out.decimated = true;

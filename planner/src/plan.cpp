@@ -169,9 +169,10 @@ core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& param
   return pass;
 }
 
-core::Result<void> check_input(const core::Mesh& model, const std::string& name, const PlanParams& params) {
+// Everything the planner needs of its input but freedom from self-intersections (no_crossings).
+core::Result<void> check_input(const core::Mesh& model, const std::string& name) {
   core::ValidateParams vp;
-  vp.check_self_intersections = params.check_self_intersections;
+  vp.check_self_intersections = false;
   auto report = core::validate(model, vp);
   if (!report) return tl::unexpected(report.error());
   if (report->internal_voids > 0)
@@ -183,11 +184,6 @@ core::Result<void> check_input(const core::Mesh& model, const std::string& name,
     return core::fail(core::ErrorCode::InvalidMesh,
                       fmt::format("{} is not a closed, manifold, consistently oriented surface ({}); run with --repair",
                                   name, report->reason));
-  if (report->self_intersecting_pairs > 0)
-    return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("{} intersects itself ({} pairs of faces); the mold volume cannot be tetrahedralised; "
-                                  "run with --repair",
-                                  name, report->self_intersecting_pairs));
   if (!report->outward)
     return core::fail(core::ErrorCode::InvalidMesh, fmt::format("{} is inside out; run with --repair", name));
   for (std::size_t s = 0; s < report->shells.size(); ++s)
@@ -197,22 +193,37 @@ core::Result<void> check_input(const core::Mesh& model, const std::string& name,
   return {};
 }
 
+core::Result<void> no_crossings(const core::Mesh& model, const std::string& name) {
+  auto pairs = core::count_self_intersections(model);
+  if (!pairs) return tl::unexpected(pairs.error());
+  if (*pairs > 0)
+    return core::fail(core::ErrorCode::InvalidMesh,
+                      fmt::format("{} intersects itself ({} pairs of faces); the mold volume cannot be tetrahedralised; "
+                                  "run with --repair",
+                                  name, *pairs));
+  return {};
+}
+
 }  // namespace
 
 core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, const PlanParams& params,
                              core::Progress& progress) {
   CutLayout out;
   Stopwatch watch(out.times);
-  if (auto ok = check_input(model, name, params); !ok) return tl::unexpected(ok.error());
-  watch.lap("validation");
-
+  if (auto ok = check_input(model, name); !ok) return tl::unexpected(ok.error());
+  // The exact self-intersection test (TBB) runs beside the decimation (one thread), which needs
+  // only a closed manifold; its verdict comes first.
+  auto crossings = std::async(std::launch::async, [&]() -> core::Result<void> {
+    return params.check_self_intersections ? no_crossings(model, name) : core::Result<void>{};
+  });
   auto analysis = analysis_surface(model, params.analysis, progress);
+  if (auto ok = crossings.get(); !ok) return tl::unexpected(ok.error());
   if (!analysis) return tl::unexpected(analysis.error());
   out.analysis_surface = std::move(analysis->mesh);
   out.target_edge_mm = analysis->target_edge_mm;
   out.analysis_decimated = analysis->decimated;
   const core::Mesh& object = out.analysis_surface;
-  watch.lap("analysis surface");
+  watch.lap("validation and analysis surface");
 
   // TetGen is single-threaded: it runs on its own thread while the direction search (TBB) uses
   // the other cores. Both only read the analysis surface.

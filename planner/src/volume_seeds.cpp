@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <optional>
 #include <unordered_map>
 
@@ -91,41 +92,44 @@ double lattice_clearance(double edge, double lattice_spacing, double height_rel)
   return layer_stack(edge, lattice_spacing, height_rel).back().height + 0.6 * lattice_spacing;
 }
 
-// Apices over the face centroids of `surface`, one per layer of the face's stack, along `side` ×
-// its normal; candidates in parallel, then thinned layer by layer in face order (repeatable) so
-// that apices of a layer stay about its spacing apart. A candidate is dropped when M or ∂H lies
-// just beyond it (thin gaps, concave corners).
-void layer_points(const core::Mesh& surface, const SurfaceIndex& surface_index, const core::Mesh& object,
-                  const SurfaceIndex& object_index, const core::Mesh& hull, const SurfaceIndex& hull_index,
-                  double side, double lattice_spacing, const VolumeSeedParams& params, std::vector<Vec3>& out) {
-  const std::size_t n = surface.triangles.size();
+// Apices over the face centroids of `own`, one per layer of the face's stack, along `side` × its
+// normal; candidates in parallel, then thinned layer by layer in face order (repeatable) so that
+// apices of a layer stay about its spacing apart. A candidate is dropped when either surface lies
+// just beyond it (thin gaps, concave corners). `clearance` (the least distance between M and ∂H)
+// spares the far query to the other surface wherever it cannot be near.
+void layer_points(const core::Mesh& own, const SurfaceIndex& own_index, const core::Mesh& other,
+                  const SurfaceIndex& other_index, double side, double clearance, double lattice_spacing,
+                  const VolumeSeedParams& params, std::vector<Vec3>& out) {
+  const std::size_t n = own.triangles.size();
   struct Apex {
     Vec3 point;
     double spacing = 0;  ///< 0: dropped
   };
   std::vector<std::vector<Apex>> apices(n);
-  // Faces in a chunk are mostly neighbours: each query starts from the previous answer.
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& range) {
-    std::optional<SurfaceIndex::Closest> near_object, near_hull;
+    std::optional<SurfaceIndex::Closest> near_other;  // the previous answer: faces in a chunk are mostly neighbours
     for (std::size_t f = range.begin(); f != range.end(); ++f) {
-      const auto& t = surface.triangles[f];
-      const Vec3 normal = core::normalized(core::triangle_normal(surface, t)) * side;
+      const auto& t = own.triangles[f];
+      const Vec3 normal = core::normalized(core::triangle_normal(own, t)) * side;
       if (core::norm(normal) == 0) continue;
-      const auto stack = layer_stack(face_mean_edge(surface, static_cast<std::uint32_t>(f)), lattice_spacing,
+      const auto stack = layer_stack(face_mean_edge(own, static_cast<std::uint32_t>(f)), lattice_spacing,
                                      params.layer_height_rel);
-      const Vec3 foot = (surface.vertices[t[0]] + surface.vertices[t[1]] + surface.vertices[t[2]]) / 3.0;
-      const auto hit = surface_index.first_hit(foot + normal * (1e-6 * stack[0].height), normal);
+      const Vec3 foot = (own.vertices[t[0]] + own.vertices[t[1]] + own.vertices[t[2]]) / 3.0;
+      const auto hit = own_index.first_hit(foot + normal * (1e-6 * stack[0].height), normal);
       auto& mine = apices[f];
       mine.resize(stack.size());
       for (std::size_t k = 0; k < stack.size(); ++k) {
         const auto [h, spacing] = stack[k];
         if (hit && *hit < h + 1.2 * spacing) break;  // the surface itself comes back above the face
         const Vec3 q = foot + normal * h;
-        near_object = near_object ? object_index.closest(q, *near_object) : object_index.closest(q);
-        const double to_object = std::abs(side_distance(object, q, *near_object));
-        near_hull = near_hull ? hull_index.closest(q, *near_hull) : hull_index.closest(q);
-        const double to_hull = -side_distance(hull, q, *near_hull);
-        if ((side > 0 ? to_object : to_hull) < 0.7 * h || (side > 0 ? to_hull : to_object) < 0.7 * spacing) break;
+        // The foot is at distance h: the search starts there.
+        const auto near_own = own_index.closest(q, {foot, static_cast<std::uint32_t>(f)});
+        if (std::abs(side_distance(own, q, near_own)) < 0.7 * h) break;
+        // q is within h of `own`, so at least clearance - h from `other`.
+        if (clearance - h < 0.7 * spacing) {
+          near_other = near_other ? other_index.closest(q, *near_other) : other_index.closest(q);
+          if (std::abs(side_distance(other, q, *near_other)) < 0.7 * spacing) break;
+        }
         mine[k] = {q, spacing};
       }
     }
@@ -153,10 +157,16 @@ VolumeSeeds volume_seeds(const core::Mesh& object, const SurfaceIndex& object_in
   const double spacing = cube * kSqrt3Half;  // BCC nearest-neighbour distance
   VolumeSeeds seeds;
 
-  // Boundary layers over M (outward) and ∂H (inward).
-  layer_points(object, object_index, object, object_index, hull, hull_index, 1.0, spacing, params, seeds.points);
+  // The least distance between M and ∂H is that between conv(M) and ∂H, taken at a corner of
+  // conv(M) (the distance to the boundary of a convex body is concave inside it).
+  double clearance = std::numeric_limits<double>::infinity();
+  for (const auto& v : convex_hull(object.vertices).vertices)
+    clearance = std::min(clearance, core::norm(v - hull_index.closest(v).point));
+
+  // Boundary layers over M (outward) and under ∂H (inward).
+  layer_points(object, object_index, hull, hull_index, 1.0, clearance, spacing, params, seeds.points);
   seeds.layer = seeds.points.size();
-  layer_points(hull, hull_index, object, object_index, hull, hull_index, -1.0, spacing, params, seeds.points);
+  layer_points(hull, hull_index, object, object_index, -1.0, clearance, spacing, params, seeds.points);
   seeds.hull_layer = seeds.points.size() - seeds.layer;
 
   // Lattice over ∂H's box, in blocks of kBlock³ cubes split in octants down to single cubes. One
