@@ -37,6 +37,9 @@ std::vector<Vec3> fibonacci_sphere(int n) {
   return dirs;
 }
 
+constexpr int kMaxHullGrid = 400;  // quads along a side of the cube-sphere grid
+constexpr double kMaxLatticePoints = 3e6;  // about 18 million tets, 14 GB
+
 struct Plane {
   Vec3 n;
   double h;
@@ -59,7 +62,7 @@ core::Mesh resample_convex(const core::Mesh& hull, double edge_mm) {
   const auto box = core::bounding_box(hull);
   const Vec3 half = box.size() * 0.5;
   const double longest = std::max({box.size().x, box.size().y, box.size().z});
-  const int n = std::clamp(static_cast<int>(std::ceil(longest * 1.2 / edge_mm)), 4, 400);
+  const int n = std::clamp(static_cast<int>(std::ceil(longest * 1.2 / edge_mm)), 4, kMaxHullGrid);
 
   core::Mesh out;
   std::map<std::array<int, 3>, std::uint32_t> index;
@@ -116,24 +119,67 @@ std::string tetgen_failure(int code) {
 
 }  // namespace
 
-core::Mesh offset_hull(const core::Mesh& object, double margin_mm, double edge_mm) {
-  const core::Mesh inner = convex_hull(object.vertices);
+namespace {
+
+struct OffsetPolytope {
+  core::Mesh inner;     ///< conv(M)
+  core::Mesh polytope;  ///< outside conv(M) ⊕ ball(margin)
+};
+
+OffsetPolytope offset_polytope(const core::Mesh& object, double margin_mm) {
+  OffsetPolytope out{convex_hull(object.vertices), {}};
   std::vector<Vec3> points;
   const auto dirs = fibonacci_sphere(96);
   // The directions sample the ball from inside; dividing by the worst-case cosine keeps the
   // resulting polytope outside the true offset.
   const double scale = margin_mm / std::cos(std::numbers::pi * 0.13);
-  points.reserve(inner.vertices.size() * dirs.size());
-  for (const auto& v : inner.vertices)
+  points.reserve(out.inner.vertices.size() * dirs.size());
+  for (const auto& v : out.inner.vertices)
     for (const auto& d : dirs) points.push_back(v + d * scale);
-  return resample_convex(convex_hull(points), edge_mm);
+  out.polytope = convex_hull(points);
+  return out;
+}
+
+// The resampled triangles are chords of the polytope: where they are long against the margin
+// they cut into it, down to M itself. The edge is halved until every corner of conv(M) (where the
+// distance to a convex boundary is least) keeps half the margin, or the grid is at its finest.
+core::Mesh resample_hull(const OffsetPolytope& offset, double margin_mm, double edge_mm) {
+  const auto box = core::bounding_box(offset.polytope);
+  const double longest = std::max({box.size().x, box.size().y, box.size().z});
+  for (double edge = edge_mm;; edge *= 0.5) {
+    core::Mesh hull = resample_convex(offset.polytope, edge);
+    const SurfaceIndex index(hull);
+    const bool clear = std::all_of(offset.inner.vertices.begin(), offset.inner.vertices.end(), [&](const Vec3& v) {
+      const auto c = index.closest(v);
+      return core::dot(c.point - v, core::triangle_normal(hull, hull.triangles[c.face])) > 0 &&
+             core::norm(c.point - v) >= 0.5 * margin_mm;
+    });
+    if (clear || longest * 1.2 / edge >= kMaxHullGrid) return hull;
+  }
+}
+
+}  // namespace
+
+core::Mesh offset_hull(const core::Mesh& object, double margin_mm, double edge_mm) {
+  return resample_hull(offset_polytope(object, margin_mm), margin_mm, edge_mm);
 }
 
 core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge_mm, const MoldVolumeParams& params,
                                            core::Progress& progress) {
   MOLDCELL_ASSERT(edge_mm > 0);
   progress.update("tetrahedra", 0.0);
-  const core::Mesh hull = offset_hull(object, params.mold_margin_mm, edge_mm * params.hull_edge_factor);
+  // A BCC lattice has two points per cube and about six tets per point: refuse before the work.
+  const OffsetPolytope offset = offset_polytope(object, params.mold_margin_mm);
+  const double lattice_edge_mm = edge_mm * params.lattice_edge_factor;
+  const double lattice_points =
+      (core::signed_volume(offset.polytope) - core::signed_volume(object)) * 2.0 / std::pow(lattice_edge_mm, 3);
+  if (lattice_points > kMaxLatticePoints)
+    return core::fail(core::ErrorCode::Unsupported,
+                      fmt::format("the mold volume would need about {:.0f} million tets (at most {:.0f} million are "
+                                  "planned, at about 0.8 GB per million): raise volume.lattice_edge_factor or "
+                                  "analysis.target_edge_rel, or lower volume.mold_margin_mm ({} mm)",
+                                  6 * lattice_points / 1e6, 6 * kMaxLatticePoints / 1e6, params.mold_margin_mm));
+  const core::Mesh hull = resample_hull(offset, params.mold_margin_mm, edge_mm * params.hull_edge_factor);
 
   // Shells of M and one point inside each (the TetGen holes).
   UnionFind shells_uf(object.vertices.size());
@@ -174,7 +220,7 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
   VolumeSeedParams seed_params;
-  seed_params.lattice_edge_mm = edge_mm * params.lattice_edge_factor;
+  seed_params.lattice_edge_mm = lattice_edge_mm;
   const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), seed_params);
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 

@@ -144,3 +144,40 @@ TEST_CASE("volume seeds lie outside M and inside the hull, away from both, and r
   const auto again = volume_seeds(object, object_index, hull, hull_index, params);
   CHECK(again.points == seeds.points);
 }
+
+TEST_CASE("the hull keeps half the margin around M even when its requested edge is long", "[planner][volume]") {
+  // A 1 mm margin with 150 mm hull triangles: the chords of a coarse hull would cut into M.
+  core::NullProgress none;
+  auto surface = analysis_surface(testing::load_model("procedural/torus.stl"), coarse(), none);
+  REQUIRE(surface.has_value());
+  const core::Mesh& object = surface->mesh;
+  const core::Mesh hull = offset_hull(object, 1.0, 150.0);
+  const SurfaceIndex hull_index(hull);
+  double nearest = 1e300;
+  std::size_t outside = 0;
+  for (const auto& v : object.vertices) {
+    const auto c = hull_index.closest(v);
+    nearest = std::min(nearest, core::norm(v - c.point));
+    outside += core::dot(v - c.point, core::triangle_normal(hull, hull.triangles[c.face])) > 0;
+  }
+  CHECK(outside == 0);
+  CHECK(nearest >= 0.5);
+  MoldVolumeParams params;
+  params.mold_margin_mm = 1;
+  params.hull_edge_factor = 20;
+  auto mold = build_mold_volume(object, surface->target_edge_mm, params, none);
+  REQUIRE(mold.has_value());
+  CHECK(check_invariants(mold->volume).empty());
+}
+
+TEST_CASE("a mold volume too large to mesh is refused before the work, naming what to change", "[planner][volume]") {
+  core::NullProgress none;
+  AnalysisSurfaceParams fine;
+  fine.target_edge_rel = 0.001;
+  auto surface = analysis_surface(testing::load_model("procedural/torus.stl"), fine, none);
+  REQUIRE(surface.has_value());
+  auto mold = build_mold_volume(surface->mesh, surface->target_edge_mm, {}, none);
+  REQUIRE_FALSE(mold.has_value());
+  CHECK(mold.error().code == core::ErrorCode::Unsupported);
+  CHECK_THAT(mold.error().message, Catch::Contains("million tets") && Catch::Contains("lattice_edge_factor"));
+}

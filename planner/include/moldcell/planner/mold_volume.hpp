@@ -51,8 +51,9 @@ core::Mesh offset_hull(const core::Mesh& object, double margin_mm, double edge_m
 /// Tetrahedralises the space between offset_hull(object) and `object`. `object` must be closed,
 /// manifold, outward oriented and free of self-intersections (validated by the caller).
 /// Errors: InvalidMesh (TetGen found self-intersections, very close facets or tiny features,
-/// each named, pointing to --repair), Internal (TetGen ran out of memory or failed),
-/// Cancelled.
+/// each named, pointing to --repair), Unsupported (the volume would need more than about 18
+/// million tets: the message names the parameters to change), Internal (TetGen ran out of memory
+/// or failed), Cancelled.
 core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge_mm, const MoldVolumeParams& params,
                                            core::Progress& progress);
 
