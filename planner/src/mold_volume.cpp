@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <numbers>
 
@@ -141,26 +142,27 @@ OffsetPolytope offset_polytope(const core::Mesh& object, double margin_mm) {
 }
 
 // The resampled triangles are chords of the polytope: where they are long against the margin
-// they cut into it, down to M itself. The edge is halved until every corner of conv(M) (where the
-// distance to a convex boundary is least) keeps half the margin, or the grid is at its finest.
-core::Mesh resample_hull(const OffsetPolytope& offset, double margin_mm, double edge_mm) {
+// they cut into it, down to M itself. The edge is halved until every corner of conv(M) keeps half
+// the margin, or the grid is at its finest. The least distance from M to ∂H is that from conv(M),
+// taken at one of its corners (the distance to the boundary of a convex body is concave inside it).
+OffsetHull resample_hull(const OffsetPolytope& offset, double margin_mm, double edge_mm) {
   const auto box = core::bounding_box(offset.polytope);
   const double longest = std::max({box.size().x, box.size().y, box.size().z});
   for (double edge = edge_mm;; edge *= 0.5) {
-    core::Mesh hull = resample_convex(offset.polytope, edge);
-    const SurfaceIndex index(hull);
-    const bool clear = std::all_of(offset.inner.vertices.begin(), offset.inner.vertices.end(), [&](const Vec3& v) {
+    OffsetHull hull{resample_convex(offset.polytope, edge), std::numeric_limits<double>::infinity()};
+    const SurfaceIndex index(hull.mesh);
+    for (const auto& v : offset.inner.vertices) {
       const auto c = index.closest(v);
-      return core::dot(c.point - v, core::triangle_normal(hull, hull.triangles[c.face])) > 0 &&
-             core::norm(c.point - v) >= 0.5 * margin_mm;
-    });
-    if (clear || longest * 1.2 / edge >= kMaxHullGrid) return hull;
+      const bool inside = core::dot(c.point - v, core::triangle_normal(hull.mesh, hull.mesh.triangles[c.face])) > 0;
+      hull.clearance_mm = std::min(hull.clearance_mm, inside ? core::norm(c.point - v) : 0.0);
+    }
+    if (hull.clearance_mm >= 0.5 * margin_mm || longest * 1.2 / edge >= kMaxHullGrid) return hull;
   }
 }
 
 }  // namespace
 
-core::Mesh offset_hull(const core::Mesh& object, double margin_mm, double edge_mm) {
+OffsetHull offset_hull(const core::Mesh& object, double margin_mm, double edge_mm) {
   return resample_hull(offset_polytope(object, margin_mm), margin_mm, edge_mm);
 }
 
@@ -179,7 +181,8 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
                                   "planned, at about 0.8 GB per million): raise volume.lattice_edge_factor or "
                                   "analysis.target_edge_rel, or lower volume.mold_margin_mm ({} mm)",
                                   6 * lattice_points / 1e6, 6 * kMaxLatticePoints / 1e6, params.mold_margin_mm));
-  const core::Mesh hull = resample_hull(offset, params.mold_margin_mm, edge_mm * params.hull_edge_factor);
+  const OffsetHull offset_hull = resample_hull(offset, params.mold_margin_mm, edge_mm * params.hull_edge_factor);
+  const core::Mesh& hull = offset_hull.mesh;
 
   // Shells of M and one point inside each (the TetGen holes).
   UnionFind shells_uf(object.vertices.size());
@@ -221,7 +224,7 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
 
   VolumeSeedParams seed_params;
   seed_params.lattice_edge_mm = lattice_edge_mm;
-  const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), seed_params);
+  const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), offset_hull.clearance_mm, seed_params);
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
   // Points: M's vertices, then ∂H's, then the seeds (those inside M end up in no tet).

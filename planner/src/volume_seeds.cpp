@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
-#include <limits>
 #include <optional>
 #include <unordered_map>
 
@@ -151,22 +150,16 @@ void layer_points(const core::Mesh& own, const SurfaceIndex& own_index, const co
 }  // namespace
 
 VolumeSeeds volume_seeds(const core::Mesh& object, const SurfaceIndex& object_index, const core::Mesh& hull,
-                         const SurfaceIndex& hull_index, const VolumeSeedParams& params) {
+                         const SurfaceIndex& hull_index, double clearance_mm, const VolumeSeedParams& params) {
   MOLDCELL_ASSERT(params.lattice_edge_mm > 0);
   const double cube = params.lattice_edge_mm;
   const double spacing = cube * kSqrt3Half;  // BCC nearest-neighbour distance
   VolumeSeeds seeds;
 
-  // The least distance between M and ∂H is that between conv(M) and ∂H, taken at a corner of
-  // conv(M) (the distance to the boundary of a convex body is concave inside it).
-  double clearance = std::numeric_limits<double>::infinity();
-  for (const auto& v : convex_hull(object.vertices).vertices)
-    clearance = std::min(clearance, core::norm(v - hull_index.closest(v).point));
-
   // Boundary layers over M (outward) and under ∂H (inward).
-  layer_points(object, object_index, hull, hull_index, 1.0, clearance, spacing, params, seeds.points);
+  layer_points(object, object_index, hull, hull_index, 1.0, clearance_mm, spacing, params, seeds.points);
   seeds.layer = seeds.points.size();
-  layer_points(hull, hull_index, object, object_index, -1.0, clearance, spacing, params, seeds.points);
+  layer_points(hull, hull_index, object, object_index, -1.0, clearance_mm, spacing, params, seeds.points);
   seeds.hull_layer = seeds.points.size() - seeds.layer;
 
   // Lattice over ∂H's box, in blocks of kBlock³ cubes split in octants down to single cubes. One

@@ -43,8 +43,9 @@ struct VolumeSeeds {
 };
 
 /// Seeds for the space between the closed, outward `object` (M) and the convex, outward `hull`
-/// (∂H). `object_index` and `hull_index` index the same meshes. Multi-threaded (TBB).
+/// (∂H), `clearance_mm` apart at their closest (OffsetHull::clearance_mm). `object_index` and
+/// `hull_index` index the same meshes. Multi-threaded (TBB).
 VolumeSeeds volume_seeds(const core::Mesh& object, const SurfaceIndex& object_index, const core::Mesh& hull,
-                         const SurfaceIndex& hull_index, const VolumeSeedParams& params);
+                         const SurfaceIndex& hull_index, double clearance_mm, const VolumeSeedParams& params);
 
 }  // namespace moldcell::planner

@@ -118,11 +118,12 @@ TEST_CASE("volume seeds lie outside M and inside the hull, away from both, and r
   auto surface = analysis_surface(testing::load_model("procedural/bowl_thin_wall.stl"), coarse(), none);
   REQUIRE(surface.has_value());
   const core::Mesh& object = surface->mesh;
-  const core::Mesh hull = offset_hull(object, 10.0, 3 * surface->target_edge_mm);
+  const auto offset = offset_hull(object, 10.0, 3 * surface->target_edge_mm);
+  const core::Mesh& hull = offset.mesh;
   const SurfaceIndex object_index(object), hull_index(hull);
   VolumeSeedParams params;
   params.lattice_edge_mm = 1.75 * surface->target_edge_mm;
-  const auto seeds = volume_seeds(object, object_index, hull, hull_index, params);
+  const auto seeds = volume_seeds(object, object_index, hull, hull_index, offset.clearance_mm, params);
   REQUIRE(seeds.points.size() == seeds.layer + seeds.hull_layer + seeds.lattice);
   REQUIRE(seeds.lattice > 0);
   double nearest_object = 1e300, nearest_hull = 1e300;
@@ -141,7 +142,7 @@ TEST_CASE("volume seeds lie outside M and inside the hull, away from both, and r
   // their height; the analysis edges are at least half the target.
   CHECK(nearest_object > 0.2 * surface->target_edge_mm);
   CHECK(nearest_hull > 0.2 * surface->target_edge_mm);
-  const auto again = volume_seeds(object, object_index, hull, hull_index, params);
+  const auto again = volume_seeds(object, object_index, hull, hull_index, offset.clearance_mm, params);
   CHECK(again.points == seeds.points);
 }
 
@@ -151,7 +152,8 @@ TEST_CASE("the hull keeps half the margin around M even when its requested edge 
   auto surface = analysis_surface(testing::load_model("procedural/torus.stl"), coarse(), none);
   REQUIRE(surface.has_value());
   const core::Mesh& object = surface->mesh;
-  const core::Mesh hull = offset_hull(object, 1.0, 150.0);
+  const auto offset = offset_hull(object, 1.0, 150.0);
+  const core::Mesh& hull = offset.mesh;
   const SurfaceIndex hull_index(hull);
   double nearest = 1e300;
   std::size_t outside = 0;
@@ -162,6 +164,8 @@ TEST_CASE("the hull keeps half the margin around M even when its requested edge 
   }
   CHECK(outside == 0);
   CHECK(nearest >= 0.5);
+  CHECK(offset.clearance_mm >= 0.5);
+  CHECK(offset.clearance_mm == Approx(nearest).epsilon(1e-6));  // taken at a corner of conv(M)
   MoldVolumeParams params;
   params.mold_margin_mm = 1;
   params.hull_edge_factor = 20;

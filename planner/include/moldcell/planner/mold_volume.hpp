@@ -45,8 +45,14 @@ struct MoldVolume {
   double hull_diagonal_mm = 0;  ///< bounding-box diagonal of ∂H
 };
 
-/// The hull ∂H of `object` for the given margin, resampled at `edge_mm` (outward, closed).
-core::Mesh offset_hull(const core::Mesh& object, double margin_mm, double edge_mm);
+struct OffsetHull {
+  core::Mesh mesh;          ///< ∂H, closed and outward
+  double clearance_mm = 0;  ///< least distance from M to ∂H (0 if M pokes out)
+};
+
+/// The hull ∂H of `object` for the given margin, resampled at `edge_mm` or finer, so that M keeps
+/// at least half the margin from it (unless the finest grid cannot).
+OffsetHull offset_hull(const core::Mesh& object, double margin_mm, double edge_mm);
 
 /// Tetrahedralises the space between offset_hull(object) and `object`. `object` must be closed,
 /// manifold, outward oriented and free of self-intersections (validated by the caller).
