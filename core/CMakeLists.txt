@@ -5,6 +5,8 @@ add_library(moldcell_core
   src/config.cpp
   src/log.cpp
   src/profiles.cpp
+  src/toolpath.cpp
+  src/atomic_file.cpp
   src/mesh.cpp
   src/mesh_io.cpp
   src/topology.cpp

@@ -5,6 +5,7 @@ add_executable(core_tests
   test_repair.cpp
   test_config.cpp
   test_bad_corpus.cpp
+  test_atomic_file.cpp
 )
 target_link_libraries(core_tests PRIVATE moldcell::core moldcell_test_main)
 add_dependencies(core_tests moldcell)

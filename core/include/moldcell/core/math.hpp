@@ -44,6 +44,25 @@ inline Vec3 max(const Vec3& a, const Vec3& b) {
   return {std::max(a.x, b.x), std::max(a.y, b.y), std::max(a.z, b.z)};
 }
 
+/// A point or vector in the plane (mm): slice contours, toolpaths, bed positions.
+struct Vec2 {
+  double x = 0, y = 0;
+
+  constexpr Vec2& operator+=(const Vec2& o) { x += o.x; y += o.y; return *this; }
+  constexpr Vec2& operator-=(const Vec2& o) { x -= o.x; y -= o.y; return *this; }
+  constexpr Vec2& operator*=(double s) { x *= s; y *= s; return *this; }
+  friend constexpr Vec2 operator+(Vec2 a, const Vec2& b) { return a += b; }
+  friend constexpr Vec2 operator-(Vec2 a, const Vec2& b) { return a -= b; }
+  friend constexpr Vec2 operator*(Vec2 a, double s) { return a *= s; }
+  friend constexpr Vec2 operator*(double s, Vec2 a) { return a *= s; }
+  friend constexpr bool operator==(const Vec2&, const Vec2&) = default;
+};
+
+constexpr double dot(const Vec2& a, const Vec2& b) { return a.x * b.x + a.y * b.y; }
+/// z of the 3D cross product: positive when b is counter-clockwise from a.
+constexpr double cross(const Vec2& a, const Vec2& b) { return a.x * b.y - a.y * b.x; }
+inline double norm(const Vec2& a) { return std::sqrt(dot(a, a)); }
+
 /// Axis-aligned box. An empty box has min > max in every axis.
 struct BBox {
   Vec3 min{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),

@@ -1,0 +1,22 @@
+#pragma once
+// Writing a file so that it is either complete or absent: the bytes go to a temporary file in
+// the target's folder, are flushed to disk, and the temporary is renamed over the target. A full
+// disk, an error or a kill part way leaves the previous target untouched (and no stray
+// temporary after an error).
+
+#include <filesystem>
+#include <string_view>
+
+#include <moldcell/core/error.hpp>
+
+namespace moldcell::core {
+
+/// Checks, before any work, that `path` can be written: its folder exists and is writable, and
+/// `path` is not itself a folder or another non-regular file. Errors: InvalidArgument, naming it.
+[[nodiscard]] Result<void> check_output_path(const std::filesystem::path& path);
+
+/// Writes `bytes` to `path` through a temporary in the same folder, fsync and rename.
+/// Errors: Io, naming the path and the reason (e.g. "No space left on device").
+[[nodiscard]] Result<void> write_file_atomic(const std::filesystem::path& path, std::string_view bytes);
+
+}  // namespace moldcell::core
