@@ -1,0 +1,185 @@
+// moldcell slice PART... -o OUT.gcode: slice closed parts into one Marlin G-code program.
+
+#include <iostream>
+#include <variant>
+
+#include <fmt/format.h>
+#include <sys/stat.h>
+
+#include <moldcell/core/atomic_file.hpp>
+#include <moldcell/core/mesh_io.hpp>
+#include <moldcell/core/profiles.hpp>
+#include <moldcell/fabrication/gcode_estimate.hpp>
+#include <moldcell/fabrication/prusaslicer.hpp>
+#include <moldcell/fabrication/slicer.hpp>
+
+#include "common.hpp"
+
+namespace moldcell::app {
+namespace {
+
+struct SliceOptions {
+  std::vector<std::string> parts;
+  std::string printer;
+  std::string material;
+  std::string config;
+  std::string output;
+  std::string engine = "moldcell";
+  bool json = false;
+};
+
+core::Result<void> check_input_file(const std::string& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0)
+    return core::fail(core::ErrorCode::FileNotFound, path + ": no such file");
+  if (S_ISDIR(st.st_mode))
+    return core::fail(core::ErrorCode::InvalidArgument, path + ": is a folder, not a file");
+  if (!S_ISREG(st.st_mode))
+    return core::fail(core::ErrorCode::InvalidArgument,
+                      path + ": is not a regular file (a device, FIFO or socket)");
+  return {};
+}
+
+std::string stem(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  return slash == std::string::npos ? path : path.substr(slash + 1);
+}
+
+std::string duration(double s) {
+  const long t = std::lround(s);
+  return t >= 3600 ? fmt::format("{}h {:02}m", t / 3600, (t / 60) % 60)
+                   : fmt::format("{}m {:02}s", t / 60, t % 60);
+}
+
+int run_slice(const SliceOptions& opt) {
+  // Everything that can be checked before any work.
+  if (auto c = core::check_output_path(opt.output); !c) return report(c.error());
+  for (const auto& p : opt.parts)
+    if (auto c = check_input_file(p); !c) return report(c.error());
+  core::PrinterProfile printer;
+  if (!opt.printer.empty()) {
+    if (auto c = check_input_file(opt.printer); !c) return report(c.error());
+    auto p = core::load_printer_profile(opt.printer);
+    if (!p) return report(p.error());
+    printer = *p;
+  }
+  core::FilamentProfile material;
+  if (!opt.material.empty()) {
+    if (auto c = check_input_file(opt.material); !c) return report(c.error());
+    auto m = core::load_material_profile(opt.material);
+    if (!m) return report(m.error());
+    if (!std::holds_alternative<core::FilamentProfile>(*m))
+      return report(
+          {core::ErrorCode::Config, opt.material + ": is a casting material, not a filament to print with"});
+    material = std::get<core::FilamentProfile>(*m);
+  }
+  fabrication::SliceParams params;
+  if (!opt.config.empty()) {
+    if (auto c = check_input_file(opt.config); !c) return report(c.error());
+    auto p = core::load_config<fabrication::SliceParams>(opt.config);
+    if (!p) return report(p.error());
+    params = *p;
+  }
+  if (auto c = fabrication::check_params(params, printer); !c)
+    return report({c.error().code, (opt.config.empty() ? std::string("slice settings") : opt.config) + ": " +
+                                       c.error().message});
+
+  std::string gcode;
+  fabrication::SliceStats stats;
+  std::vector<fabrication::PlacedPart> placed;
+  if (opt.engine == "prusaslicer") {
+    std::vector<std::filesystem::path> files(opt.parts.begin(), opt.parts.end());
+    auto r = fabrication::slice_with_prusaslicer(files, params, printer, material);
+    if (!r) return report(r.error());
+    auto est = fabrication::estimate_gcode(r->gcode, printer);
+    if (!est) return report(est.error());
+    stats.layer_count = est->layer_count;
+    stats.gcode_lines = est->lines;
+    stats.print_time_s = est->time_s;
+    stats.filament_mm = est->filament_mm;
+    stats.filament_g = est->filament_mm * M_PI * printer.filament_diameter_mm * printer.filament_diameter_mm /
+                       4 / 1000 * material.density_g_cm3;
+    gcode = std::move(r->gcode);
+  } else {
+    std::vector<fabrication::SlicePart> parts;
+    for (const auto& p : opt.parts) {
+      auto read = core::read_mesh(p);
+      if (!read) return report(read.error());
+      parts.push_back({stem(p), std::move(read->mesh)});
+    }
+    TerminalProgress progress;
+    auto r = fabrication::slice(parts, printer, material, params, &progress);
+    progress.finish();
+    if (!r) return report(r.error());
+    gcode = std::move(r->gcode);
+    stats = std::move(r->stats);
+    placed = std::move(r->parts);
+  }
+  if (auto w = core::write_file_atomic(opt.output, gcode); !w) return report(w.error());
+
+  if (opt.json) {
+    nlohmann::json j{{"output", opt.output},
+                     {"engine", opt.engine},
+                     {"printer", printer.name},
+                     {"filament", material.name},
+                     {"layers", stats.layer_count},
+                     {"gcode_lines", stats.gcode_lines},
+                     {"print_time_s", stats.print_time_s},
+                     {"filament_mm", stats.filament_mm},
+                     {"filament_g", stats.filament_g},
+                     {"filament_cost", stats.filament_cost},
+                     {"retractions", stats.retractions},
+                     {"warnings", stats.warnings},
+                     {"config", core::to_json(params)}};
+    nlohmann::json stages = nlohmann::json::object();
+    for (const auto& [name, s] : stats.stage_s) stages[name] = s;
+    j["stage_s"] = stages;
+    nlohmann::json parts = nlohmann::json::array();
+    for (const auto& p : placed)
+      parts.push_back({{"name", p.name},
+                       {"rotation", p.rotation},
+                       {"bbox_min_mm", {p.bbox.min.x, p.bbox.min.y, p.bbox.min.z}},
+                       {"bbox_max_mm", {p.bbox.max.x, p.bbox.max.y, p.bbox.max.z}},
+                       {"overhang_area_before_mm2", p.overhang_area_before_mm2},
+                       {"overhang_area_mm2", p.overhang_area_mm2}});
+    j["parts"] = parts;
+    std::cout << j.dump(2) << '\n';
+    return Ok;
+  }
+  std::cout << fmt::format("{} ({} engine, {}, {})\n", opt.output, opt.engine, printer.name, material.name);
+  for (const auto& p : placed) {
+    const core::Vec3 s = p.bbox.size();
+    std::cout << fmt::format("  {}: {:.1f} × {:.1f} × {:.1f} mm at x {:.1f}, y {:.1f}", p.name, s.x, s.y, s.z,
+                             p.bbox.min.x, p.bbox.min.y);
+    if (p.overhang_area_before_mm2 > p.overhang_area_mm2 + 1e-6)
+      std::cout << fmt::format(", turned to need support under {:.0f} mm² instead of {:.0f} mm²",
+                               p.overhang_area_mm2, p.overhang_area_before_mm2);
+    std::cout << '\n';
+  }
+  std::cout << fmt::format("  {} layers, {} lines, print time {}, filament {:.2f} m ({:.1f} g)\n",
+                           stats.layer_count, stats.gcode_lines, duration(stats.print_time_s),
+                           stats.filament_mm / 1000, stats.filament_g);
+  for (const auto& w : stats.warnings) std::cout << "  warning: " << w << '\n';
+  return Ok;
+}
+
+void add_slice_command(CLI::App& root, Runner& chosen) {
+  auto opt = std::make_shared<SliceOptions>();
+  auto* cmd = root.add_subcommand("slice", "Slice closed parts into Marlin G-code for one printer");
+  cmd->add_option("parts", opt->parts, "Part files (STL, OBJ, OFF, PLY); all go on one bed")->required();
+  cmd->add_option("--printer", opt->printer,
+                  "Printer profile JSON (configs/printers/); default: a generic 200 mm Marlin printer");
+  cmd->add_option("--material", opt->material, "Filament profile JSON (configs/materials/); default: PLA");
+  cmd->add_option("--config", opt->config, "Slice settings JSON (see configs/slicer.json)");
+  cmd->add_option("-o,--output", opt->output, "G-code file to write")->required();
+  cmd->add_option("--engine", opt->engine,
+                  "moldcell (default) or prusaslicer (runs the prusa-slicer program)")
+      ->check(CLI::IsMember({"moldcell", "prusaslicer"}));
+  cmd->add_flag("--json", opt->json, "Print the summary as JSON");
+  cmd->callback([&chosen, opt] { chosen = [opt] { return run_slice(*opt); }; });
+}
+
+const CommandRegistration registration{"slice", &add_slice_command};
+
+}  // namespace
+}  // namespace moldcell::app
