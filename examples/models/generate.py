@@ -6,6 +6,11 @@
   trefoil_damaged.stl  the same knot with the defects real downloads have: a hole (3 faces
                        missing), 40 faces wound the wrong way and a duplicated face, for the
                        `moldcell repair` demo.
+  metamold_fins.stl    a metamold-like part for the slicer benchmark: an 80 x 60 mm plate
+                       6 mm thick carrying a smooth positive (two domes joined by a saddle,
+                       up to 30 mm) and three 1.2 mm fins 22 mm tall along wavy curves, the
+                       thickened membranes a metamold has. Built as a height field, so it is
+                       closed and manifold by construction.
 
 Deterministic; pure Python 3. Run: python3 examples/models/generate.py
 """
@@ -81,6 +86,54 @@ def write_stl(path, verts, faces):
             f.write(b"\0\0")
 
 
+def metamold(cell=0.5):
+    """The height field z = f(x, y) over [0, 80] x [0, 60] on a grid of `cell` mm, closed by side
+    walls and a flat bottom at z = 0."""
+    nx, ny = int(round(80 / cell)), int(round(60 / cell))
+
+    def height(x, y):
+        z = 6.0
+        dome = 24 * math.exp(-((x - 28) ** 2 + (y - 30) ** 2) / 180) + \
+            20 * math.exp(-((x - 54) ** 2 + (y - 30) ** 2) / 150)
+        z += dome
+        for k, y0 in enumerate((12.0, 30.0, 48.0)):
+            yc = y0 + 3 * math.sin(x / 9 + k)
+            d = abs(y - yc)
+            # A 1.2 mm fin with sides sloping over a quarter millimetre.
+            if d < 0.6:
+                z = max(z, 28.0)
+            elif d < 0.85:
+                z = max(z, 28.0 - (d - 0.6) / 0.25 * (28.0 - 6.0))
+        return z
+
+    verts, faces = [], []
+    for j in range(ny + 1):
+        for i in range(nx + 1):
+            verts.append((i * cell, j * cell, height(i * cell, j * cell)))
+    top = lambda i, j: j * (nx + 1) + i
+    for j in range(ny):
+        for i in range(nx):
+            a, b, c, d = top(i, j), top(i + 1, j), top(i + 1, j + 1), top(i, j + 1)
+            faces += [(a, b, c), (a, c, d)]
+    # Bottom corners and the walls around the edge of the field.
+    base = len(verts)
+    ring = [top(i, 0) for i in range(nx)] + [top(nx, j) for j in range(ny)] + \
+        [top(i, ny) for i in range(nx, 0, -1)] + [top(0, j) for j in range(ny, 0, -1)]
+    for k in ring:
+        x, y, _ = verts[k]
+        verts.append((x, y, 0.0))
+    n = len(ring)
+    for k in range(n):
+        a, b = ring[k], ring[(k + 1) % n]
+        a0, b0 = base + k, base + (k + 1) % n
+        faces += [(a, a0, b0), (a, b0, b)]
+    centre_bottom = len(verts)
+    verts.append((40.0, 30.0, 0.0))
+    for k in range(n):
+        faces.append((centre_bottom, base + (k + 1) % n, base + k))
+    return verts, faces
+
+
 def main():
     here = os.path.dirname(os.path.abspath(__file__))
     verts, faces = knot()
@@ -96,6 +149,11 @@ def main():
         damaged[k] = (a, c, b)
     damaged.append(damaged[500])
     write_stl(os.path.join(here, "trefoil_damaged.stl"), verts, damaged)
+    verts, faces = metamold()
+    vol = sum(dot(verts[a], cross(verts[b], verts[c])) for a, b, c in faces) / 6
+    if vol < 0:
+        faces = [(a, c, b) for a, b, c in faces]
+    write_stl(os.path.join(here, "metamold_fins.stl"), verts, faces)
 
 
 if __name__ == "__main__":
