@@ -19,18 +19,20 @@ build: configure
 	cmake --build $(BUILD) -j$(JOBS)
 
 # The main job on the bundled examples: inspect a damaged download, repair it, inspect the
-# result, plan the cut layout of its mold; then print our example G-code on a simulated
-# two-printer workcell (a fresh journal).
+# result, plan the cut layout of its mold; slice a metamold-like part into G-code; then print
+# our example G-code on a simulated two-printer workcell (a fresh journal).
 demo: build
 	mkdir -p $(DEMO_OUT)
 	$(MOLDCELL) inspect examples/models/trefoil_damaged.stl
 	$(MOLDCELL) repair examples/models/trefoil_damaged.stl $(DEMO_OUT)/trefoil_repaired.stl
 	$(MOLDCELL) inspect $(DEMO_OUT)/trefoil_repaired.stl
 	$(MOLDCELL) plan $(DEMO_OUT)/trefoil_repaired.stl -o $(DEMO_OUT)/plan
+	$(MOLDCELL) slice examples/models/metamold_fins.stl --printer configs/printers/prusa_mk3s.json \
+	  --material configs/materials/pla.json -o $(DEMO_OUT)/metamold_fins.gcode
 	rm -rf out/workcell
 	$(MOLDCELL) workcell run configs/workcell/two_sims.json
 	$(MOLDCELL) workcell status configs/workcell/two_sims.json
-	@echo "demo outputs: $(DEMO_OUT)/trefoil_repaired.stl, the cut layout in $(DEMO_OUT)/plan/ (cut_layout.ply, volume.vtu, plan.json), workcell journal in out/workcell/"
+	@echo "demo outputs: $(DEMO_OUT)/trefoil_repaired.stl, the cut layout in $(DEMO_OUT)/plan/ (cut_layout.ply, volume.vtu, plan.json), $(DEMO_OUT)/metamold_fins.gcode, workcell journal in out/workcell/"
 
 test: test-release test-sanitize test-fuzz
 
