@@ -68,10 +68,10 @@ IslandPerimeters make_perimeters(const Paths& island, const PerimeterParams& p) 
     }
     last = std::move(next);
   }
-  // Inside the innermost loop: its inner edge lies s/2 in; what is too thin for infill lines
-  // becomes gap fill.
+  // Inside the innermost loop: its inner edge lies s/2 in; what is narrower than two lines is
+  // gap fill (sparse infill would leave such a strip empty), the rest is infill.
   const Paths inner = offset(last, -s / 2);
-  const Paths inner_open = opening(inner, s / 2);
+  const Paths inner_open = opening(inner, s);
   if (p.gap_fill && area_mm2(inner) - area_mm2(inner_open) > sliver_mm2) {
     const Paths gap = difference(inner, offset(inner_open, s / 4));
     append_axis(opening(gap, min_gap / 2), min_gap, 2 * s, w, p.resolution_mm, out.gap_fill);

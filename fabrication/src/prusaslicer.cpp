@@ -136,9 +136,9 @@ std::optional<std::filesystem::path> find_executable(const std::string& executab
   std::string_view dirs = path_env ? path_env : "/usr/local/bin:/usr/bin:/bin";
   while (true) {
     const auto colon = dirs.find(':');
-    std::string dir(dirs.substr(0, colon));
-    if (dir.empty()) dir = ".";
-    const std::filesystem::path candidate = std::filesystem::path(dir) / executable;
+    const std::string_view dir = dirs.substr(0, colon);  // an empty entry means the current folder
+    const std::filesystem::path candidate =
+        (dir.empty() ? std::filesystem::path(".") : std::filesystem::path(dir)) / executable;
     if (runnable(candidate)) return candidate;
     if (colon == std::string_view::npos) break;
     dirs.remove_prefix(colon + 1);

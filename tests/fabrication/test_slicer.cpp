@@ -321,3 +321,73 @@ TEST_CASE("configs/slicer.json holds exactly the built-in defaults", "[fabricati
   bad["infill_paterns"] = "grid";
   CHECK(!core::read_config<SliceParams>(bad, "slicer.json"));
 }
+
+TEST_CASE("settings change the G-code the way they say", "[fabrication][slicer][settings]") {
+  const auto pr = printer();
+  const core::Mesh part = test::box({0, 0, 0}, {20, 20, 6});
+  SliceParams base;
+  const auto plain = slice_checked({{"p", part}}, base, pr);
+  auto first_layer_length = [](const test::ParsedGcode& g, std::string_view role) {
+    double len = 0;
+    for (const auto& s : g.layers.at(0).segments)
+      if (g.role_name(s) == role) len += std::hypot(s.x1 - s.x0, s.y1 - s.y0);
+    return len;
+  };
+  SECTION("a brim adds loops around the part on the first layer only") {
+    SliceParams sp = base;
+    sp.brim_width_mm = 5;
+    const auto b = slice_checked({{"p", part}}, sp, pr);
+    // About 11 loops of ~80 mm more than the single skirt loop.
+    CHECK(first_layer_length(b.parsed, "Skirt/Brim") > first_layer_length(plain.parsed, "Skirt/Brim") + 600);
+    for (std::size_t l = 1; l < b.parsed.layers.size(); ++l)
+      for (const auto& s : b.parsed.layers[l].segments) CHECK(b.parsed.role_name(s) != "Skirt/Brim");
+  }
+  SECTION("z-hop lifts the nozzle on retracted travel") {
+    SliceParams sp = base;
+    sp.retract_lift_mm = 0.35;
+    const auto z = slice_checked({{"p", part}}, sp, pr);
+    CHECK(z.result.gcode.find("G1 Z.55") != std::string::npos);  // first layer 0.2 + 0.35
+    CHECK(plain.result.gcode.find("G1 Z.55") == std::string::npos);
+  }
+  SECTION("external perimeters first prints the outer loop before the inner one") {
+    SliceParams sp = base;
+    sp.external_perimeters_first = true;
+    const auto e = slice_checked({{"p", part}}, sp, pr);
+    auto first_perimeter_role = [](const test::ParsedGcode& g, std::size_t layer) {
+      for (const auto& s : g.layers.at(layer).segments) {
+        const auto r = g.role_name(s);
+        if (r == "External perimeter" || r == "Perimeter") return std::string(r);
+      }
+      return std::string();
+    };
+    CHECK(first_perimeter_role(e.parsed, 5) == "External perimeter");
+    CHECK(first_perimeter_role(plain.parsed, 5) == "Perimeter");
+  }
+  SECTION("every infill pattern fills the sparse layers with about the same plastic") {
+    double grid_e = 0;
+    for (const char* pattern : {"grid", "rectilinear", "gyroid"}) {
+      SliceParams sp = base;
+      sp.infill_pattern = pattern;
+      const auto g = slice_checked({{"p", part}}, sp, pr);
+      double e = 0;
+      for (const auto& l : g.parsed.layers)
+        for (const auto& s : l.segments) e += g.parsed.role_name(s) == "Internal infill" ? s.e_mm : 0;
+      INFO(pattern << ": " << e << " mm of filament in sparse infill");
+      CHECK(e > 0);
+      if (grid_e == 0) grid_e = e;
+      CHECK(e == Approx(grid_e).epsilon(0.35));
+    }
+  }
+  SECTION("seam rear starts the external loops at the back") {
+    SliceParams sp = base;
+    sp.seam_position = "rear";
+    const auto r = slice_checked({{"p", part}}, sp, pr);
+    const double back = r.result.parts.at(0).bbox.max.y;
+    for (std::size_t l = 1; l < r.parsed.layers.size(); ++l)
+      for (const auto& s : r.parsed.layers[l].segments)
+        if (r.parsed.role_name(s) == "External perimeter") {
+          CHECK(s.y0 > back - 1.0);  // the loop's first segment starts at the rear edge
+          break;
+        }
+  }
+}
