@@ -106,6 +106,56 @@ Paths simplify(const Paths& a, double tol_mm) {
   return out;
 }
 
+Polyline simplify_polyline(const Polyline& line, double tol_mm, bool closed) {
+  const std::size_t n = line.size();
+  if (n < 3 || tol_mm <= 0) return line;
+  // A loop is split at its first point and at the point farthest from it.
+  std::vector<char> keep(n + (closed ? 1 : 0), 0);
+  auto at = [&](std::size_t i) { return line[i % n]; };
+  const std::size_t last = closed ? n : n - 1;
+  keep[0] = keep[last] = 1;
+  std::vector<std::pair<std::size_t, std::size_t>> stack;
+  if (closed) {
+    std::size_t far = 1;
+    double far_d = -1;
+    for (std::size_t i = 1; i < n; ++i) {
+      const double d = norm(line[i] - line[0]);
+      if (d > far_d) far_d = d, far = i;
+    }
+    keep[far] = 1;
+    stack.emplace_back(0, far);
+    stack.emplace_back(far, last);
+  } else {
+    stack.emplace_back(0, last);
+  }
+  const double tol2 = tol_mm * tol_mm;
+  while (!stack.empty()) {
+    const auto [a, b] = stack.back();
+    stack.pop_back();
+    if (b <= a + 1) continue;
+    const core::Vec2 p = at(a), q = at(b), d = q - p;
+    const double len2 = dot(d, d);
+    std::size_t worst = a;
+    double worst_d2 = tol2;
+    for (std::size_t i = a + 1; i < b; ++i) {
+      const core::Vec2 v = at(i) - p;
+      const double c = cross(d, v);
+      const double d2 = len2 > 0 ? c * c / len2 : dot(v, v);
+      if (d2 > worst_d2) worst_d2 = d2, worst = i;
+    }
+    if (worst != a) {
+      keep[worst] = 1;
+      stack.emplace_back(a, worst);
+      stack.emplace_back(worst, b);
+    }
+  }
+  Polyline out;
+  for (std::size_t i = 0; i < n; ++i)
+    if (keep[i]) out.push_back(line[i]);
+  if (!closed && out.back() != line.back()) out.push_back(line.back());
+  return out;
+}
+
 std::vector<Polyline> clip_lines(const std::vector<Polyline>& lines, const Paths& area) {
   if (lines.empty() || area.empty()) return {};
   cl::Clipper c;

@@ -58,6 +58,9 @@ double length_mm(const Polyline& line);
 /// Douglas–Peucker-like cleanup: drops points closer than tol_mm to the line through their
 /// neighbours (Clipper's CleanPolygons), and paths that degenerate.
 Paths simplify(const Paths& a, double tol_mm);
+/// Douglas–Peucker: the fewest points of `line` that stay within tol_mm of it (a closed loop
+/// keeps its first point). What the G-code writer emits, so no move is shorter than needed.
+Polyline simplify_polyline(const Polyline& line, double tol_mm, bool closed);
 /// The parts of open lines inside `area` (Clipper open-path clipping).
 std::vector<Polyline> clip_lines(const std::vector<Polyline>& lines, const Paths& area);
 /// Outer contours with their holes: one entry per island, [0] the outer contour (CCW), the

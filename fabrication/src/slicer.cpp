@@ -112,8 +112,12 @@ struct ObjectLayer {
   double internal_bridge_angle_deg = 0;
 };
 
+// What the writer emits is simplified to G-code resolution (PrusaSlicer's gcode_resolution).
+constexpr double kGcodeResolutionMm = 0.0125;
+
 core::ExtrusionPath make_path(core::ExtrusionRole role, double width, double height, double speed, int object,
                               Polyline points, bool closed) {
+  points = simplify_polyline(points, kGcodeResolutionMm, closed);
   core::ExtrusionPath p;
   p.role = role;
   p.width_mm = width;
@@ -488,7 +492,14 @@ core::Result<SliceResult> slice(const std::vector<SlicePart>& parts, const core:
       std::vector<IslandWork>& work = lw.support;
       const double spacing = w / (params.support_density_percent / 100);
       for (int kind = 0; kind < 2; ++kind) {
-        const Paths& area = kind == 0 ? support.base[l] : support.interface[l];
+        // Support outlines step raggedly from layer to layer; they are printed simplified to
+        // 0.15 mm (well inside the xy gap), which saves most of their G-code lines.
+        Paths area;
+        for (const auto& c : kind == 0 ? support.base[l] : support.interface[l]) {
+          Path q = to_path(simplify_polyline(to_polyline(c), 0.15, true));
+          if (q.size() >= 3) area.push_back(std::move(q));
+        }
+        area = union_(area);
         for (auto& isl : islands(area)) {
           IslandWork iw;
           iw.area = isl;
