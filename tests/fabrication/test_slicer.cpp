@@ -63,10 +63,6 @@ Sliced slice_checked(const std::vector<fabrication::SlicePart>& parts, const Sli
   return s;
 }
 
-std::vector<test::Segment> segments_of(const test::ParsedLayer& layer) {
-  return layer.segments;
-}
-
 std::size_t count_role(const test::ParsedGcode& g, std::string_view role) {
   std::size_t n = 0;
   for (const auto& l : g.layers)
