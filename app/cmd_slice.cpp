@@ -4,7 +4,6 @@
 #include <variant>
 
 #include <fmt/format.h>
-#include <sys/stat.h>
 
 #include <moldcell/core/atomic_file.hpp>
 #include <moldcell/core/mesh_io.hpp>
@@ -28,18 +27,6 @@ struct SliceOptions {
   bool json = false;
 };
 
-core::Result<void> check_input_file(const std::string& path) {
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0)
-    return core::fail(core::ErrorCode::FileNotFound, path + ": no such file");
-  if (S_ISDIR(st.st_mode))
-    return core::fail(core::ErrorCode::InvalidArgument, path + ": is a folder, not a file");
-  if (!S_ISREG(st.st_mode))
-    return core::fail(core::ErrorCode::InvalidArgument,
-                      path + ": is not a regular file (a device, FIFO or socket)");
-  return {};
-}
-
 std::string stem(const std::string& path) {
   const auto slash = path.find_last_of('/');
   return slash == std::string::npos ? path : path.substr(slash + 1);
@@ -55,17 +42,17 @@ int run_slice(const SliceOptions& opt) {
   // Everything that can be checked before any work.
   if (auto c = core::check_output_path(opt.output); !c) return report(c.error());
   for (const auto& p : opt.parts)
-    if (auto c = check_input_file(p); !c) return report(c.error());
+    if (auto c = core::check_input_file(p); !c) return report(c.error());
   core::PrinterProfile printer;
   if (!opt.printer.empty()) {
-    if (auto c = check_input_file(opt.printer); !c) return report(c.error());
+    if (auto c = core::check_input_file(opt.printer); !c) return report(c.error());
     auto p = core::load_printer_profile(opt.printer);
     if (!p) return report(p.error());
     printer = *p;
   }
   core::FilamentProfile material;
   if (!opt.material.empty()) {
-    if (auto c = check_input_file(opt.material); !c) return report(c.error());
+    if (auto c = core::check_input_file(opt.material); !c) return report(c.error());
     auto m = core::load_material_profile(opt.material);
     if (!m) return report(m.error());
     if (!std::holds_alternative<core::FilamentProfile>(*m))
@@ -75,7 +62,7 @@ int run_slice(const SliceOptions& opt) {
   }
   fabrication::SliceParams params;
   if (!opt.config.empty()) {
-    if (auto c = check_input_file(opt.config); !c) return report(c.error());
+    if (auto c = core::check_input_file(opt.config); !c) return report(c.error());
     auto p = core::load_config<fabrication::SliceParams>(opt.config);
     if (!p) return report(p.error());
     params = *p;

@@ -18,6 +18,19 @@ std::string folder_of(const std::filesystem::path& path) {
 
 }  // namespace
 
+Result<void> check_input_file(const std::filesystem::path& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) return fail(ErrorCode::FileNotFound, path.string() + ": no such file");
+  if (S_ISDIR(st.st_mode))
+    return fail(ErrorCode::InvalidArgument, path.string() + ": is a folder, not a file");
+  if (!S_ISREG(st.st_mode))
+    return fail(ErrorCode::InvalidArgument,
+                path.string() + ": is not a regular file (a device, FIFO or socket)");
+  if (::access(path.c_str(), R_OK) != 0)
+    return fail(ErrorCode::InvalidArgument, path.string() + ": cannot be read");
+  return {};
+}
+
 Result<void> check_output_path(const std::filesystem::path& path) {
   if (path.empty()) return fail(ErrorCode::InvalidArgument, "the output path is empty");
   struct stat st {};

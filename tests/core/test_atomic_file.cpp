@@ -93,3 +93,22 @@ TEST_CASE("check_output_path refuses folders, devices and missing folders", "[co
   CHECK(f.error().message.find("not a regular file") != std::string::npos);
   CHECK(!core::check_output_path("/dev/null"));
 }
+
+TEST_CASE("check_input_file names what is not a readable regular file", "[core][atomic_file]") {
+  TempDir dir;
+  const auto file = dir.path / "part.stl";
+  REQUIRE(core::write_file_atomic(file, "solid x\nendsolid x\n"));
+  CHECK(core::check_input_file(file));
+  auto missing = core::check_input_file(dir.path / "nope.stl");
+  REQUIRE(!missing);
+  CHECK(missing.error().code == core::ErrorCode::FileNotFound);
+  auto folder = core::check_input_file(dir.path);
+  REQUIRE(!folder);
+  CHECK(folder.error().message.find("is a folder") != std::string::npos);
+  const auto fifo = dir.path / "fifo.stl";
+  REQUIRE(::mkfifo(fifo.c_str(), 0644) == 0);
+  auto f = core::check_input_file(fifo);
+  REQUIRE(!f);
+  CHECK(f.error().message.find("not a regular file") != std::string::npos);
+  CHECK(!core::check_input_file("/dev/null"));
+}

@@ -1,8 +1,8 @@
 #pragma once
-// Writing a file so that it is either complete or absent: the bytes go to a temporary file in
-// the target's folder, are flushed to disk, and the temporary is renamed over the target. A full
-// disk, an error or a kill part way leaves the previous target untouched (and no stray
-// temporary after an error).
+// Inputs checked before any work, and writing a file so that it is either complete or absent: the bytes go to
+// a temporary file in the target's folder, are flushed to disk, and the temporary is renamed over the target.
+// A full disk, an error or a kill part way leaves the previous target untouched (and no stray temporary after
+// an error).
 
 #include <filesystem>
 #include <string_view>
@@ -10,6 +10,11 @@
 #include <moldcell/core/error.hpp>
 
 namespace moldcell::core {
+
+/// Checks, before any work, that `path` can be read as an input: it exists and is a regular
+/// file (a FIFO would block the reader, a folder or device is no mesh or config).
+/// Errors: FileNotFound, InvalidArgument, naming it and what it is.
+[[nodiscard]] Result<void> check_input_file(const std::filesystem::path& path);
 
 /// Checks, before any work, that `path` can be written: its folder exists and is writable, and
 /// `path` is not itself a folder or another non-regular file. Errors: InvalidArgument, naming it.
