@@ -84,8 +84,10 @@ int run_slice(const SliceOptions& opt) {
     stats.gcode_lines = est->lines;
     stats.print_time_s = est->time_s;
     stats.filament_mm = est->filament_mm;
-    stats.filament_g = est->filament_mm * M_PI * printer.filament_diameter_mm * printer.filament_diameter_mm /
-                       4 / 1000 * material.density_g_cm3;
+    const auto use = fabrication::filament_use(est->filament_mm, printer, material);
+    stats.filament_cm3 = use.cm3;
+    stats.filament_g = use.g;
+    stats.filament_cost = use.cost;
     gcode = std::move(r->gcode);
   } else {
     std::vector<fabrication::SlicePart> parts;

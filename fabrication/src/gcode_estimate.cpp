@@ -715,4 +715,15 @@ core::Result<GcodeEstimate> estimate_gcode(std::string_view text, const core::Pr
   return out;
 }
 
+FilamentUse filament_use(double filament_mm, const core::PrinterProfile& printer,
+                         const core::FilamentProfile& material) {
+  FilamentUse u;
+  u.mm = filament_mm;
+  const double r = printer.filament_diameter_mm / 2;
+  u.cm3 = filament_mm * std::numbers::pi * r * r / 1000;
+  u.g = u.cm3 * material.density_g_cm3;
+  u.cost = u.g / 1000 * material.cost_per_kg;
+  return u;
+}
+
 }  // namespace moldcell::fabrication

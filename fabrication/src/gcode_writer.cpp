@@ -11,6 +11,8 @@
 
 #include <moldcell/fabrication/gcode_estimate.hpp>
 
+#include "clipper_util.hpp"
+
 namespace moldcell::fabrication {
 namespace {
 
@@ -156,8 +158,11 @@ class Emitter {
     unretract();
     const double e_per_mm = p.area_mm2 / filament_area_;
     const double feed = p.speed_mm_s * 60;
-    const std::size_t n = p.points.size();
-    for (std::size_t i = 1; i < n + (p.closed ? 1 : 0); ++i) extrude_to(p.points[i % n], e_per_mm, feed);
+    // Emitted at the slice resolution (PrusaSlicer's gcode_resolution): points that deviate
+    // less than that from the line through their neighbours are not worth a move.
+    const Polyline pts = simplify_polyline(p.points, params_.resolution_mm, p.closed);
+    const std::size_t n = pts.size();
+    for (std::size_t i = 1; i < n + (p.closed ? 1 : 0); ++i) extrude_to(pts[i % n], e_per_mm, feed);
   }
 
   void finish() {
@@ -413,10 +418,8 @@ core::Result<WrittenGcode> write_gcode(const core::Toolpath& toolpath, const cor
 
   const double total_s = est->time_s;
   const double filament_mm = est->filament_mm;
-  const double filament_cm3 =
-      filament_mm * std::numbers::pi * printer.filament_diameter_mm * printer.filament_diameter_mm / 4 / 1000;
-  const double filament_g = filament_cm3 * material.density_g_cm3;
-  const double cost = filament_g / 1000 * material.cost_per_kg;
+  const FilamentUse use = filament_use(filament_mm, printer, material);
+  const double filament_cm3 = use.cm3, filament_g = use.g, cost = use.cost;
   const double w =
       params.extrusion_width_mm > 0 ? params.extrusion_width_mm : 1.125 * printer.nozzle_diameter_mm;
   const double w0 = params.first_layer_extrusion_width_mm > 0 ? params.first_layer_extrusion_width_mm

@@ -11,6 +11,7 @@
 #include <tbb/parallel_for.h>
 
 #include <moldcell/core/validate.hpp>
+#include <moldcell/fabrication/gcode_estimate.hpp>
 
 #include "clipper_util.hpp"
 #include "gcode_writer.hpp"
@@ -112,12 +113,8 @@ struct ObjectLayer {
   double internal_bridge_angle_deg = 0;
 };
 
-// What the writer emits is simplified to G-code resolution (PrusaSlicer's gcode_resolution).
-constexpr double kGcodeResolutionMm = 0.0125;
-
 core::ExtrusionPath make_path(core::ExtrusionRole role, double width, double height, double speed, int object,
                               Polyline points, bool closed) {
-  points = simplify_polyline(points, kGcodeResolutionMm, closed);
   core::ExtrusionPath p;
   p.role = role;
   p.width_mm = width;
@@ -684,10 +681,10 @@ core::Result<SliceResult> slice(const std::vector<SlicePart>& parts, const core:
   stats.gcode_lines = g->lines;
   stats.print_time_s = g->time_s;
   stats.filament_mm = g->filament_mm;
-  stats.filament_cm3 = g->filament_mm * std::numbers::pi * printer.filament_diameter_mm *
-                       printer.filament_diameter_mm / 4 / 1000;
-  stats.filament_g = stats.filament_cm3 * material.density_g_cm3;
-  stats.filament_cost = stats.filament_g / 1000 * material.cost_per_kg;
+  const FilamentUse use = filament_use(g->filament_mm, printer, material);
+  stats.filament_cm3 = use.cm3;
+  stats.filament_g = use.g;
+  stats.filament_cost = use.cost;
   stats.retractions = g->retractions;
   return result;
 }

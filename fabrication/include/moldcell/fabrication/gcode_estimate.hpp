@@ -57,6 +57,16 @@ struct GcodeEstimate {
   std::vector<double> line_end_s;
 };
 
+/// Filament length turned into what a person buys: volume, mass and cost.
+struct FilamentUse {
+  double mm = 0;
+  double cm3 = 0;
+  double g = 0;
+  double cost = 0;
+};
+FilamentUse filament_use(double filament_mm, const core::PrinterProfile& printer,
+                         const core::FilamentProfile& material);
+
 /// Errors: Parse, naming the 1-based line and the word, for a number that does not parse in a
 /// command this reads ("line 12: cannot read 'X1.2.3'").
 [[nodiscard]] core::Result<GcodeEstimate> estimate_gcode(std::string_view text,

@@ -120,7 +120,7 @@ struct SliceParams {
   /// M73 P/R progress lines (Marlin LCD), and M486 object labels (cancel one object).
   bool progress_m73 = true;
   bool label_objects = true;
-  /// Contours are simplified to this deviation, mm; gaps in open slices up to
+  /// Contours and the emitted moves are simplified to this deviation, mm; gaps in open slices up to
   /// `slice_closing_radius_mm` are closed.
   double resolution_mm = 0.0125;
   double slice_closing_radius_mm = 0.049;
@@ -154,7 +154,8 @@ struct SliceStats {
   double filament_g = 0;
   double filament_cost = 0;
   std::size_t retractions = 0;
-  /// Wall time per stage, s (placement, slicing, regions, supports, paths, gcode, estimate).
+  /// Wall time per stage, s: check, placement, slicing, perimeters, skins, supports, toolpaths,
+  /// gcode (the estimate included).
   std::vector<std::pair<std::string, double>> stage_s;
   /// Things the user should know (a tiny part skipped at this layer height, open contours
   /// closed), one sentence each.
