@@ -1,5 +1,7 @@
 #include <moldcell/core/config.hpp>
 
+#include <moldcell/core/atomic_file.hpp>
+
 #include <cmath>
 #include <fstream>
 #include <set>
@@ -164,11 +166,7 @@ Result<nlohmann::json> read_json_file(const std::filesystem::path& path) {
 }
 
 Result<void> write_json_file(const nlohmann::json& j, const std::filesystem::path& path) {
-  std::ofstream out(path);
-  out << j.dump(2) << '\n';
-  out.close();
-  if (!out) return fail(ErrorCode::Io, path.string() + ": cannot write the file");
-  return {};
+  return write_file_atomic(path, j.dump(2) + '\n');
 }
 
 }  // namespace moldcell::core

@@ -3,12 +3,15 @@
 
 #include <moldcell/core/mesh_io.hpp>
 
+#include <moldcell/core/atomic_file.hpp>
+
 #include <algorithm>
 #include <bit>
 #include <charconv>
 #include <cstring>
 #include <fstream>
 #include <optional>
+#include <sstream>
 #include <string_view>
 
 #include <fmt/format.h>
@@ -733,7 +736,7 @@ Result<ReadMeshResult> read_mesh(const std::filesystem::path& path, const ReadMe
 namespace {
 
 template <class T>
-void put(std::ofstream& out, T v) {
+void put(std::ostream& out, T v) {
   if constexpr (std::endian::native == std::endian::big) {
     auto raw = std::bit_cast<std::array<char, sizeof(T)>>(v);
     std::reverse(raw.begin(), raw.end());
@@ -743,7 +746,7 @@ void put(std::ofstream& out, T v) {
   }
 }
 
-void write_stl(std::ofstream& out, const Mesh& m) {
+void write_stl(std::ostream& out, const Mesh& m) {
   char header[80] = {};
   std::snprintf(header, sizeof header, "binary STL written by moldcell");
   out.write(header, 80);
@@ -757,13 +760,13 @@ void write_stl(std::ofstream& out, const Mesh& m) {
   }
 }
 
-void write_obj(std::ofstream& out, const Mesh& m) {
+void write_obj(std::ostream& out, const Mesh& m) {
   out << "# written by moldcell\n";
   for (const auto& v : m.vertices) out << fmt::format("v {:.9g} {:.9g} {:.9g}\n", v.x, v.y, v.z);
   for (const auto& t : m.triangles) out << fmt::format("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
 }
 
-void write_ply(std::ofstream& out, const Mesh& m) {
+void write_ply(std::ostream& out, const Mesh& m) {
   out << "ply\nformat binary_little_endian 1.0\ncomment written by moldcell\n"
       << "element vertex " << m.vertices.size() << "\nproperty double x\nproperty double y\nproperty double z\n"
       << "element face " << m.triangles.size() << "\nproperty list uchar uint vertex_indices\nend_header\n";
@@ -782,14 +785,11 @@ Result<void> write_mesh(const Mesh& mesh, const std::filesystem::path& path) {
   if (ext != ".stl" && ext != ".obj" && ext != ".ply")
     return fail(ErrorCode::InvalidArgument,
                 path.string() + ": unknown output format; use a .stl, .obj or .ply file name");
-  std::ofstream out(path, std::ios::binary);
-  if (!out) return fail(ErrorCode::Io, path.string() + ": cannot create the file");
+  std::ostringstream out(std::ios::binary);
   if (ext == ".stl") write_stl(out, mesh);
   else if (ext == ".obj") write_obj(out, mesh);
   else write_ply(out, mesh);
-  out.close();
-  if (!out) return fail(ErrorCode::Io, path.string() + ": writing failed (disk full?)");
-  return {};
+  return write_file_atomic(path, out.view());
 }
 
 }  // namespace moldcell::core

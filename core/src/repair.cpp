@@ -30,6 +30,7 @@ void describe(RepairParams& p, FieldVisitor& v) {
   v.field("max_hole_edges", p.max_hole_edges, {3, 100000});
   v.field("max_hole_area_rel", p.max_hole_area_rel, {0, 1});
   v.field("fill_internal_voids", p.fill_internal_voids);
+  v.field("min_shell_volume_mm3", p.min_shell_volume_mm3, {0, 1000});
   v.field("voxel_fallback", p.voxel_fallback);
   v.field("voxel_size_rel", p.voxel_size_rel, {1e-4, 0.05});
   v.field("voxel_adaptivity", p.voxel_adaptivity, {0, 1});
@@ -202,16 +203,12 @@ Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, std::
   return to_core(sm);
 }
 
-// Removes the shells for which `drop(shell)` holds; returns how many.
-template <class Pred>
-std::size_t drop_shells(Mesh& mesh, const MeshReport& report, Pred drop) {
+// Removes the listed shells (ascending indices into report.shells) unless that would leave none;
+// returns how many.
+std::size_t drop_shell_list(Mesh& mesh, const MeshReport& report, const std::vector<std::size_t>& shells) {
   std::vector<bool> drop_shell(report.shells.size());
-  std::size_t dropped = 0;
-  for (std::size_t s = 0; s < report.shells.size(); ++s)
-    if (drop(report.shells[s])) {
-      drop_shell[s] = true;
-      ++dropped;
-    }
+  for (auto s : shells) drop_shell[s] = true;
+  const std::size_t dropped = shells.size();
   if (dropped == 0 || dropped == report.shells.size()) return 0;
   std::vector<Triangle> kept;
   for (std::size_t f = 0; f < mesh.triangles.size(); ++f) {
@@ -221,6 +218,35 @@ std::size_t drop_shells(Mesh& mesh, const MeshReport& report, Pred drop) {
   mesh.triangles = std::move(kept);
   compact_vertices(mesh);
   return dropped;
+}
+
+// Removes the shells for which `drop(shell)` holds; returns how many.
+template <class Pred>
+std::size_t drop_shells(Mesh& mesh, const MeshReport& report, Pred drop) {
+  std::vector<std::size_t> shells;
+  for (std::size_t s = 0; s < report.shells.size(); ++s)
+    if (drop(report.shells[s])) shells.push_back(s);
+  return drop_shell_list(mesh, report, shells);
+}
+
+struct DroppedShells {
+  std::size_t count = 0;
+  double volume_mm3 = 0;  ///< Σ |V|
+};
+
+// Drops the closed shells under min_volume_mm3 (tiny_shells).
+DroppedShells drop_tiny_shells(Mesh& mesh, const MeshReport& report, double min_volume_mm3) {
+  const auto tiny = tiny_shells(report, min_volume_mm3);
+  DroppedShells out;
+  out.count = drop_shell_list(mesh, report, tiny);
+  if (out.count > 0)
+    for (auto s : tiny) out.volume_mm3 += std::abs(report.shells[s].volume_mm3);
+  return out;
+}
+
+std::string tiny_shells_action(const DroppedShells& d, double min_volume_mm3) {
+  return fmt::format("dropped {} closed shell{} under {:g} mm³ ({:.3g} mm³ total)", d.count,
+                     d.count == 1 ? "" : "s", min_volume_mm3, d.volume_mm3);
 }
 
 std::size_t drop_internal_voids(Mesh& mesh, const MeshReport& report) {
@@ -311,6 +337,11 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
     report = validate(work, vp, progress);
     if (!report) return tl::unexpected(report.error());
   }
+  if (const auto d = drop_tiny_shells(work, *report, params.min_shell_volume_mm3); d.count > 0) {
+    out.actions.push_back(tiny_shells_action(d, params.min_shell_volume_mm3));
+    report = validate(work, vp, progress);
+    if (!report) return tl::unexpected(report.error());
+  }
   if (params.fill_internal_voids && report->internal_voids > 0) {
     const auto n = drop_internal_voids(work, *report);
     out.actions.push_back(fmt::format("filled {} sealed internal void{} (removed the inner shell)", n, n == 1 ? "" : "s"));
@@ -349,9 +380,16 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
         vrep = validate(vr->mesh, vp, progress);
         if (!vrep) return tl::unexpected(vrep.error());
       }
+      // Thin tips can come out of the level set as zero-volume shells of their own.
+      const auto debris = drop_tiny_shells(vr->mesh, *vrep, params.min_shell_volume_mm3);
+      if (debris.count > 0) {
+        vrep = validate(vr->mesh, vp, progress);
+        if (!vrep) return tl::unexpected(vrep.error());
+      }
       if (flawless(*vrep)) {
         out.actions.push_back(fmt::format("rebuilt the surface from a {:.3f} mm voxel level set because {} remained",
                                           attempt.voxel_mm, why));
+        if (debris.count > 0) out.actions.push_back(tiny_shells_action(debris, params.min_shell_volume_mm3));
         out.voxel_remeshed = true;
         out.voxel_size_mm = vr->voxel_size_mm;
         out.voxel_volume_mm3 = vr->level_set_volume_mm3;

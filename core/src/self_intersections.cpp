@@ -68,7 +68,8 @@ bool pair_intersects(const Mesh& m, const std::vector<Point>& pts, std::uint32_t
 
 }  // namespace
 
-Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress) {
+Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs(const Mesh& mesh,
+                                                                                      Progress* progress) {
   std::vector<Point> pts;
   pts.reserve(mesh.vertices.size());
   for (const auto& v : mesh.vertices) pts.emplace_back(v.x, v.y, v.z);
@@ -89,7 +90,7 @@ Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress)
     return fail(ErrorCode::Internal, std::string("self-intersection test failed: ") + e.what());
   }
   if (progress) progress->update("self-intersections", 0.2);
-  std::atomic<long long> count{0};
+  std::vector<char> hit(candidates.size(), 0);
   std::atomic<bool> cancelled{false};
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, candidates.size(), 4096), [&](const auto& range) {
     if (cancelled.load(std::memory_order_relaxed)) return;
@@ -97,13 +98,20 @@ Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress)
       cancelled = true;
       return;
     }
-    long long local = 0;
     for (std::size_t i = range.begin(); i != range.end(); ++i)
-      local += pair_intersects(mesh, pts, candidates[i].first, candidates[i].second);
-    count += local;
+      hit[i] = pair_intersects(mesh, pts, candidates[i].first, candidates[i].second);
   });
   if (cancelled) return fail(ErrorCode::Cancelled, "self-intersection test cancelled");
-  return count.load();
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;
+  for (std::size_t i = 0; i < candidates.size(); ++i)
+    if (hit[i]) pairs.push_back(candidates[i]);
+  return pairs;
+}
+
+Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress) {
+  auto pairs = self_intersecting_pairs(mesh, progress);
+  if (!pairs) return tl::unexpected(pairs.error());
+  return static_cast<long long>(pairs->size());
 }
 
 }  // namespace moldcell::core

@@ -259,6 +259,20 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
   return r;
 }
 
+std::vector<std::size_t> tiny_shells(const MeshReport& report, double min_volume_mm3) {
+  std::vector<std::size_t> out;
+  if (report.shells.size() < 2) return out;
+  std::size_t largest = 0;
+  for (std::size_t s = 1; s < report.shells.size(); ++s)
+    if (std::abs(report.shells[s].volume_mm3) > std::abs(report.shells[largest].volume_mm3)) largest = s;
+  for (std::size_t s = 0; s < report.shells.size(); ++s) {
+    const auto& shell = report.shells[s];
+    if (s != largest && shell.closed && !shell.internal_void && std::abs(shell.volume_mm3) < min_volume_mm3)
+      out.push_back(s);
+  }
+  return out;
+}
+
 nlohmann::json to_json(const MeshReport& r) {
   nlohmann::json shells = nlohmann::json::array();
   for (const auto& s : r.shells)

@@ -50,7 +50,7 @@ TEST_CASE("the resolved config round-trips through JSON", "[config]") {
   REQUIRE(back);
   CHECK(back->voxel_size_rel == 0.004);
   CHECK_FALSE(back->fill_internal_voids);
-  CHECK(j.size() == 7);
+  CHECK(j.size() == 8);
 }
 
 TEST_CASE("every shipped printer, material and repair config loads", "[config]") {

@@ -1,6 +1,10 @@
 // Repair: each defect class comes out as a valid solid (or is refused with a reason), and
 // volumes are preserved.
 
+#include <array>
+#include <functional>
+#include <numeric>
+
 #include <catch2/catch.hpp>
 
 #include <moldcell/core/mesh_io.hpp>
@@ -11,6 +15,64 @@
 using namespace moldcell;
 
 namespace {
+
+std::string all_actions(const core::RepairResult& r) {
+  return std::accumulate(r.actions.begin(), r.actions.end(), std::string(),
+                         [](std::string a, const std::string& b) { return a + b + "\n"; });
+}
+
+core::Mesh inward(core::Mesh m) {
+  for (auto& t : m.triangles) std::swap(t[1], t[2]);
+  return m;
+}
+
+// The outward boundary of a union of cells of the rectilinear grid g[0] × g[1] × g[2]: one closed
+// manifold shell when the solid cells are face-connected and none touch along an edge or a corner
+// only. Cell (i, j, k) spans [g[0][i], g[0][i+1]] × ...
+core::Mesh polycube(const std::array<std::vector<double>, 3>& g,
+                    const std::function<bool(int, int, int)>& solid) {
+  const std::array<int, 3> n{static_cast<int>(g[0].size()) - 1, static_cast<int>(g[1].size()) - 1,
+                             static_cast<int>(g[2].size()) - 1};
+  auto filled = [&](const std::array<int, 3>& c) {
+    for (int a = 0; a < 3; ++a)
+      if (c[a] < 0 || c[a] >= n[a]) return false;
+    return solid(c[0], c[1], c[2]);
+  };
+  auto index = [&](const std::array<int, 3>& p) {
+    return static_cast<std::uint32_t>(p[0] + (n[0] + 1) * (p[1] + (n[1] + 1) * p[2]));
+  };
+  core::Mesh m;
+  for (int k = 0; k <= n[2]; ++k)
+    for (int j = 0; j <= n[1]; ++j)
+      for (int i = 0; i <= n[0]; ++i) m.vertices.push_back({g[0][i], g[1][j], g[2][k]});
+  for (int k = 0; k < n[2]; ++k)
+    for (int j = 0; j < n[1]; ++j)
+      for (int i = 0; i < n[0]; ++i) {
+        const std::array<int, 3> c{i, j, k};
+        if (!filled(c)) continue;
+        for (int a = 0; a < 3; ++a)
+          for (int side : {-1, 1}) {
+            auto next = c;
+            next[a] += side;
+            if (filled(next)) continue;
+            // Corners (0,0), (1,0), (1,1), (0,1) in the axes u, v: counter-clockwise about +a.
+            const int u = (a + 1) % 3, v = (a + 2) % 3;
+            std::array<std::uint32_t, 4> q{};
+            for (int r = 0; r < 4; ++r) {
+              auto p = c;
+              p[a] += side > 0 ? 1 : 0;
+              p[u] += r == 1 || r == 2;
+              p[v] += r >= 2;
+              q[r] = index(p);
+            }
+            if (side < 0) std::swap(q[1], q[3]);
+            m.triangles.push_back({q[0], q[1], q[2]});
+            m.triangles.push_back({q[0], q[2], q[3]});
+          }
+      }
+  core::compact_vertices(m);
+  return m;
+}
 
 core::RepairResult repaired(const std::string& rel, const core::RepairParams& params = {}) {
   auto read = core::read_mesh(test::model(rel));
@@ -95,6 +157,113 @@ TEST_CASE("an open surface is refused, not voxelised into nonsense", "[repair]")
   REQUIRE_FALSE(r);
   CHECK(r.error().code == core::ErrorCode::Unrepairable);
   CHECK_THAT(r.error().message, Catch::Contains("open surface"));
+}
+
+TEST_CASE("tiny_shells lists the closed shells under the volume, never the largest nor a void", "[repair]") {
+  core::Mesh m = test::cube(20);
+  core::append(m, test::cube(0.5, {30, 0, 0}));         // 0.125 mm³, outside
+  core::append(m, test::cube(2, {0, 30, 0}));           // 8 mm³
+  core::append(m, inward(test::cube(0.5, {5, 5, 5})));  // a sealed void of 0.125 mm³
+  auto report = core::validate(m);
+  REQUIRE(report);
+  REQUIRE(report->shells.size() == 4);
+  REQUIRE(report->internal_voids == 1);
+  CHECK(core::tiny_shells(*report, 1) == std::vector<std::size_t>{1});
+  CHECK(core::tiny_shells(*report, 10) == std::vector<std::size_t>{1, 2});
+  CHECK(core::tiny_shells(*report, 0).empty());
+  // A model that is tiny as a whole keeps its largest shell.
+  core::Mesh small = test::cube(0.5);
+  core::append(small, test::cube(0.2, {2, 0, 0}));
+  auto small_report = core::validate(small);
+  REQUIRE(small_report);
+  CHECK(core::tiny_shells(*small_report, 1) == std::vector<std::size_t>{1});
+}
+
+TEST_CASE("repair drops closed shells under min_shell_volume_mm3 and says so", "[repair]") {
+  core::Mesh m = test::cube(20);
+  core::append(m, test::cube(0.5, {30, 0, 0}));
+  core::append(m, test::cube(0.5, {0, 30, 0}));
+  auto r = core::repair(m);
+  REQUIRE(r);
+  CHECK(r->before.shells.size() == 3);
+  CHECK(r->before.verdict == core::Verdict::Ready);  // validation alone sees nothing wrong
+  CHECK(r->after.verdict == core::Verdict::Ready);
+  CHECK(r->after.shells.size() == 1);
+  CHECK(r->after.volume_mm3 == Approx(8000).epsilon(1e-9));
+  CHECK_FALSE(r->voxel_remeshed);
+  CHECK_THAT(all_actions(*r), Catch::Contains("dropped 2 closed shells under 1 mm³ (0.25 mm³ total)"));
+}
+
+TEST_CASE("closed shells at or above min_shell_volume_mm3 are kept", "[repair]") {
+  core::Mesh m = test::cube(20);
+  core::append(m, test::cube(2, {30, 0, 0}));    // 8 mm³
+  core::append(m, test::cube(0.5, {0, 30, 0}));  // 0.125 mm³
+  SECTION("default: the 8 mm³ cube stays") {
+    auto r = core::repair(m);
+    REQUIRE(r);
+    REQUIRE(r->after.shells.size() == 2);
+    CHECK(r->after.volume_mm3 == Approx(8008).epsilon(1e-9));
+    CHECK_THAT(all_actions(*r), Catch::Contains("dropped 1 closed shell under 1 mm³ (0.125 mm³ total)"));
+  }
+  SECTION("0 keeps every shell") {
+    core::RepairParams p;
+    p.min_shell_volume_mm3 = 0;
+    auto r = core::repair(m, p);
+    REQUIRE(r);
+    CHECK(r->after.shells.size() == 3);
+    CHECK_THAT(all_actions(*r), !Catch::Contains("dropped"));
+  }
+  SECTION("10 mm³ drops both small cubes") {
+    core::RepairParams p;
+    p.min_shell_volume_mm3 = 10;
+    auto r = core::repair(m, p);
+    REQUIRE(r);
+    CHECK(r->after.shells.size() == 1);
+    CHECK_THAT(all_actions(*r), Catch::Contains("dropped 2 closed shells under 10 mm³ (8.12 mm³ total)"));
+  }
+}
+
+TEST_CASE("a voxel rebuild that pinches off a tip drops the debris shell and says so", "[repair]") {
+  // One shell: a 20 mm cube with a 0.8 mm cube held by a 3 mm rod 0.05 mm thick, far thinner than
+  // the voxels (0.22 mm), so that the level set keeps the tip and loses the rod. An overlapping
+  // 12 mm cube makes the input self-intersecting, which forces the rebuild.
+  const double c = 10.013, w = 0.05, tip = 0.8, rod = 3;
+  const std::vector<double> yz{0, c - tip / 2, c - w / 2, c + w / 2, c + tip / 2, 20};
+  core::Mesh m =
+      polycube({std::vector<double>{0, 20, 20 + rod, 20 + rod + tip}, yz, yz}, [](int i, int j, int k) {
+        if (i == 0) return true;
+        if (i == 1) return j == 2 && k == 2;
+        return j >= 1 && j <= 3 && k >= 1 && k <= 3;
+      });
+  auto single = core::validate(m);
+  REQUIRE(single);
+  REQUIRE(single->verdict == core::Verdict::Ready);
+  REQUIRE(single->shells.size() == 1);
+  core::append(m, test::cube(12, {-10, 4, 4}));
+  core::RepairParams p;
+  p.voxel_size_rel = 0.005;
+  const double union_volume = 8000 + 1728 - 2 * 12 * 12;
+  SECTION("kept without the threshold: the debris the planner wrapped in silicone") {
+    p.min_shell_volume_mm3 = 0;
+    auto r = core::repair(m, p);
+    REQUIRE(r);
+    REQUIRE(r->voxel_remeshed);
+    REQUIRE(r->after.shells.size() == 2);
+    const auto& a = r->after.shells[0];
+    const auto& b = r->after.shells[1];
+    CHECK(std::min(std::abs(a.volume_mm3), std::abs(b.volume_mm3)) < 1);
+    CHECK(core::tiny_shells(r->after, 1).size() == 1);
+  }
+  SECTION("dropped by default") {
+    auto r = core::repair(m, p);
+    REQUIRE(r);
+    REQUIRE(r->voxel_remeshed);
+    CHECK(r->after.verdict == core::Verdict::Ready);
+    CHECK(r->after.shells.size() == 1);
+    CHECK(r->after.volume_mm3 == Approx(union_volume).epsilon(0.01));
+    CHECK_THAT(all_actions(*r), Catch::Contains("dropped 1 closed shell under 1 mm³"));
+    CHECK(core::tiny_shells(r->after, 1).empty());
+  }
 }
 
 TEST_CASE("dragon.stl: 20 self-intersecting pairs resolved, volume within 1%", "[repair][slow]") {

@@ -1,9 +1,10 @@
 #pragma once
 // Mesh repair: weld, drop degenerate and duplicate faces, fix orientation (outward), stitch and
-// fill small holes, fill sealed internal voids, and fall back to a voxel remesh (OpenVDB level
-// set) when the result still is not a valid solid (self-intersections, leftover non-manifold
-// geometry). CGAL 5.5's experimental local self-intersection removal was tried and dropped: on
-// some inputs of the broken-file corpus it ran for minutes.
+// fill small holes, fill sealed internal voids, drop closed shells too small to be more than
+// debris, and fall back to a voxel remesh (OpenVDB level set) when the result still is not a
+// valid solid (self-intersections, leftover non-manifold geometry). CGAL 5.5's experimental local
+// self-intersection removal was tried and dropped: on some inputs of the broken-file corpus it ran
+// for minutes.
 
 #include <string>
 #include <vector>
@@ -28,6 +29,14 @@ struct RepairParams {
   /// Fill sealed internal voids (inward-facing shells inside another shell): the cast comes out
   /// solid there anyway. Default true.
   bool fill_internal_voids = true;
+  /// Closed shells enclosing less than this volume (|V|, mm³) are dropped, from the repaired
+  /// input and after a voxel rebuild: debris such as the zero-volume 12-triangle shells a voxel
+  /// rebuild can leave at thin tips, which a mold would wrap in silicone (see tiny_shells: the
+  /// largest shell is always kept, internal voids are left to fill_internal_voids). Range
+  /// 0..1000, 0 keeps every shell; default 1 (a 1 mm cube): far above such debris (0, or a few
+  /// voxels: a voxel of the default rebuild of a 100 mm part is 0.04 mm³), far below a part
+  /// worth casting on its own (it could not take a sprue of its own).
+  double min_shell_volume_mm3 = 1;
   /// Allow the voxel fallback for inputs that stay non-manifold or self-intersecting. Default true.
   bool voxel_fallback = true;
   /// Voxel size of the fallback as a fraction of the bbox diagonal. Range 1e-4..0.05, default 0.002

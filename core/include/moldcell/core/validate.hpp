@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -79,6 +80,14 @@ struct MeshReport {
 /// for Cancelled. `progress` may be null.
 Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params = {}, Progress* progress = nullptr);
 
+/// Closed shells whose |volume_mm3| is below `min_volume_mm3` (indices into report.shells,
+/// ascending): debris such as the zero-volume bits a voxel rebuild can leave at thin tips, which
+/// a mold would wrap in silicone as if they were parts. Never lists the shell of largest |volume|
+/// (a model that is tiny as a whole is the user's to scale, not debris) nor internal voids (see
+/// RepairParams::fill_internal_voids). Repair drops exactly these shells
+/// (RepairParams::min_shell_volume_mm3); the planner refuses a model that has any.
+std::vector<std::size_t> tiny_shells(const MeshReport& report, double min_volume_mm3);
+
 /// The report as JSON (the `inspect --json` output).
 nlohmann::json to_json(const MeshReport& report);
 /// A human-readable multi-line report.
@@ -87,5 +96,9 @@ std::string format_report(const MeshReport& report, const std::string& name);
 /// Number of intersecting pairs of faces that share no vertex or intersect beyond their shared
 /// vertices/edge (CGAL, exact predicates). The soup need not be manifold.
 Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress = nullptr);
+/// The intersecting face pairs themselves (indices into mesh.triangles), as counted above.
+/// Errors: Internal, Cancelled.
+Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs(const Mesh& mesh,
+                                                                                      Progress* progress = nullptr);
 
 }  // namespace moldcell::core
