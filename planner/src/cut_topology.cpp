@@ -135,6 +135,7 @@ CutComplex cut_complex(const TetVolume& volume, const std::vector<std::array<std
     }
     if (tops[order[i]].b1 > 0) ++out.topology.pieces_with_handles;
     if (!tops[order[i]].touches_hull) ++out.topology.pieces_off_shell;
+    if (tops[order[i]].b2 > 0) ++out.topology.pieces_with_voids;
   }
   out.point_piece.resize(nv);
   for (std::size_t v = 0; v < nv; ++v) out.point_piece[v] = rank[piece[v]];

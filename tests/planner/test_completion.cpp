@@ -102,7 +102,8 @@ TEST_CASE("ball growing cuts the solid-torus mold volume across its hole with on
   const auto after = cut_complex(cv, cut);
   REQUIRE(after.topology.pieces.size() == 1);
   CHECK(after.topology.pieces[0].b1 == 0);
-  CHECK(after.topology.all_balls());
+  CHECK(after.topology.pieces_with_handles == 0);
+  CHECK(after.topology.pieces[0].b2 == 1);  // one piece still wraps the whole torus: only the parting surface opens it
 
   // The cut is one disc spanning the hole (R = 35 mm, r = 15 mm: inside the core circle).
   const auto& p = v.mold.volume.points;
