@@ -20,6 +20,8 @@ void describe(MoldVolumeParams& p, core::FieldVisitor& v) {
   v.field("mold_margin_mm", p.mold_margin_mm, {.min = 1, .max = 200});
   v.field("hull_edge_factor", p.hull_edge_factor, {.min = 1, .max = 20});
   v.field("lattice_edge_factor", p.lattice_edge_factor, {.min = 1, .max = 20});
+  v.field("fine_band_factor", p.fine_band_factor, {.min = 4, .max = 1000});
+  v.field("grading_cubes", p.grading_cubes, {.min = 1, .max = 16});
 }
 
 namespace {
@@ -149,7 +151,7 @@ OffsetHull resample_hull(const OffsetPolytope& offset, double margin_mm, double 
   const auto box = core::bounding_box(offset.polytope);
   const double longest = std::max({box.size().x, box.size().y, box.size().z});
   for (double edge = edge_mm;; edge *= 0.5) {
-    OffsetHull hull{resample_convex(offset.polytope, edge), std::numeric_limits<double>::infinity()};
+    OffsetHull hull{resample_convex(offset.polytope, edge), std::numeric_limits<double>::infinity(), edge};
     const SurfaceIndex index(hull.mesh);
     for (const auto& v : offset.inner.vertices) {
       const auto c = index.closest(v);
@@ -170,18 +172,32 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
                                            core::Progress& progress) {
   MOLDCELL_ASSERT(edge_mm > 0);
   progress.update("tetrahedra", 0.0);
-  // A BCC lattice has two points per cube and about six tets per point: refuse before the work.
+  VolumeSeedParams seed_params;
+  seed_params.lattice_edge_mm = edge_mm * params.lattice_edge_factor;
+  seed_params.fine_band_mm = edge_mm * params.fine_band_factor;
+  seed_params.grading_cubes = params.grading_cubes;
+  // ∂H lies about the margin from M: its triangulation and layer are sized for the lattice there.
+  seed_params.hull_level = lattice_level(seed_params, params.mold_margin_mm);
   const OffsetPolytope offset = offset_polytope(object, params.mold_margin_mm);
-  const double lattice_edge_mm = edge_mm * params.lattice_edge_factor;
-  const double lattice_points =
-      (core::signed_volume(offset.polytope) - core::signed_volume(object)) * 2.0 / std::pow(lattice_edge_mm, 3);
-  if (lattice_points > kMaxLatticePoints)
-    return core::fail(core::ErrorCode::Unsupported,
-                      fmt::format("the mold volume would need about {:.0f} million tets (at most {:.0f} million are "
-                                  "planned, at about 0.8 GB per million): raise volume.lattice_edge_factor or "
-                                  "analysis.target_edge_rel, or lower volume.mold_margin_mm ({} mm)",
-                                  6 * lattice_points / 1e6, 6 * kMaxLatticePoints / 1e6, params.mold_margin_mm));
-  const OffsetHull offset_hull = resample_hull(offset, params.mold_margin_mm, edge_mm * params.hull_edge_factor);
+  const SurfaceIndex index(object);
+  {
+    // About six tets per lattice point: refuse before the work. The polytope lies just outside ∂H.
+    const SurfaceIndex polytope_index(offset.polytope);
+    const double lattice_points =
+        lattice_point_estimate(object, index, offset.polytope, polytope_index, seed_params);
+    if (lattice_points > kMaxLatticePoints)
+      return core::fail(
+          core::ErrorCode::Unsupported,
+          fmt::format("the mold volume would need about {:.0f} million tets (at most {:.0f} million are "
+                      "planned, at about 0.8 GB per million): raise volume.lattice_edge_factor or "
+                      "analysis.target_edge_rel, lower volume.fine_band_factor ({}) or "
+                      "volume.mold_margin_mm ({} mm)",
+                      6 * lattice_points / 1e6, 6 * kMaxLatticePoints / 1e6, params.fine_band_factor,
+                      params.mold_margin_mm));
+  }
+  if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
+  const OffsetHull offset_hull = resample_hull(
+      offset, params.mold_margin_mm, std::ldexp(edge_mm * params.hull_edge_factor, seed_params.hull_level));
   const core::Mesh& hull = offset_hull.mesh;
 
   // Shells of M and one point inside each (the TetGen holes).
@@ -205,7 +221,6 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
     if (a > best_area[s]) best_area[s] = a, best_face[s] = static_cast<std::int32_t>(f);
   }
   std::vector<Vec3> holes;
-  const SurfaceIndex index(object);
   {
     const double tiny = 1e-7 * core::bounding_box(object).diagonal();
     for (int s = 0; s < shells; ++s) {
@@ -222,8 +237,6 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   }
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
-  VolumeSeedParams seed_params;
-  seed_params.lattice_edge_mm = lattice_edge_mm;
   const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), offset_hull.clearance_mm, seed_params);
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
@@ -352,6 +365,9 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   result.layer_seeds = seeds.layer + seeds.hull_layer;
   result.lattice_seeds = seeds.lattice;
   result.hull_diagonal_mm = core::bounding_box(hull).diagonal();
+  result.hull_clearance_mm = offset_hull.clearance_mm;
+  result.hull_edge_mm = offset_hull.edge_mm;
+  result.hull_level = seed_params.hull_level;
   progress.update("tetrahedra", 1.0);
   return result;
 }

@@ -1,8 +1,11 @@
 // The seeded mold volume: it fills exactly the space between ∂H and M, its tets are well shaped,
-// and the seeds stay outside M and inside ∂H.
+// the seeds stay outside M and inside ∂H, and the volume is graded so that any size of object
+// meshes at the default settings with about the same number of tets.
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <numbers>
 
 #include <catch2/catch.hpp>
@@ -33,9 +36,20 @@ AnalysisSurfaceParams coarse() {
   return p;
 }
 
-Built build(const std::string& model, const AnalysisSurfaceParams& analysis = coarse()) {
+// The model scaled in memory so that its largest bounding-box side is `size_mm` (0: as it is).
+core::Mesh scaled_model(const std::string& model, double size_mm) {
+  core::Mesh mesh = testing::load_model(model);
+  if (size_mm > 0) {
+    const auto box = core::bounding_box(mesh);
+    const double s = size_mm / std::max({box.size().x, box.size().y, box.size().z});
+    for (auto& v : mesh.vertices) v = v * s;
+  }
+  return mesh;
+}
+
+Built build(const std::string& model, const AnalysisSurfaceParams& analysis = coarse(), double size_mm = 0) {
   core::NullProgress none;
-  auto surface = analysis_surface(testing::load_model(model), analysis, none);
+  auto surface = analysis_surface(scaled_model(model, size_mm), analysis, none);
   REQUIRE(surface.has_value());
   Built b{std::move(surface->mesh), surface->target_edge_mm, {}};
   auto mold = build_mold_volume(b.object, b.edge_mm, {}, none);
@@ -48,6 +62,31 @@ double tet_volume(const TetVolume& v, std::size_t t) {
   const auto& p = v.points;
   const auto& tet = v.tets[t];
   return core::dot(p[tet[1]] - p[tet[0]], core::cross(p[tet[2]] - p[tet[0]], p[tet[3]] - p[tet[0]])) / 6.0;
+}
+
+double volume_sum(const TetVolume& v) {
+  double sum = 0;
+  for (std::size_t t = 0; t < v.tets.size(); ++t) sum += tet_volume(v, t);
+  return sum;
+}
+
+// Volume between ∂H (the tet mesh's hull faces) and M.
+double enclosed_volume(const TetVolume& v, const core::Mesh& object) {
+  core::Mesh hull;
+  hull.vertices = v.points;
+  hull.triangles = v.hull_faces;
+  return core::signed_volume(hull) - core::signed_volume(object);
+}
+
+// Least distance from the vertices of M to ∂H as the tet mesh holds it.
+double least_hull_distance(const TetVolume& v, const core::Mesh& object) {
+  core::Mesh hull;
+  hull.vertices = v.points;
+  hull.triangles = v.hull_faces;
+  const SurfaceIndex index(hull);
+  double nearest = 1e300;
+  for (const auto& p : object.vertices) nearest = std::min(nearest, core::norm(index.closest(p).point - p));
+  return nearest;
 }
 
 double smallest_dihedral_deg(const TetVolume& v, std::size_t t) {
@@ -77,13 +116,7 @@ TEST_CASE("the seeded mold volume fills the space between the hull and M exactly
     CHECK(b.mold.lattice_seeds > 0);
     CHECK(b.mold.layer_seeds > 0);
     // A seed left inside M, or a hole in the mesh, would change the volume.
-    double sum = 0;
-    for (std::size_t t = 0; t < vol.tets.size(); ++t) sum += tet_volume(vol, t);
-    core::Mesh hull;
-    hull.vertices = vol.points;
-    hull.triangles = vol.hull_faces;
-    const double expected = core::signed_volume(hull) - core::signed_volume(b.object);
-    CHECK(sum == Approx(expected).epsilon(1e-9));
+    CHECK(volume_sum(vol) == Approx(enclosed_volume(vol, b.object)).epsilon(1e-9));
     // Every point is used by a tet.
     std::vector<char> used(vol.points.size(), 0);
     for (const auto& tet : vol.tets)
@@ -184,4 +217,108 @@ TEST_CASE("a mold volume too large to mesh is refused before the work, naming wh
   REQUIRE_FALSE(mold.has_value());
   CHECK(mold.error().code == core::ErrorCode::Unsupported);
   CHECK_THAT(mold.error().message, Catch::Contains("million tets") && Catch::Contains("lattice_edge_factor"));
+}
+
+TEST_CASE("the mold volume reports the hull clearance that the hull keeps", "[planner][volume]") {
+  const auto b = build("procedural/torus.stl");
+  const double margin = MoldVolumeParams{}.mold_margin_mm;
+  // The hull polytope lies outside the margin's offset by up to 1/cos(0.13π) (it samples the
+  // ball from outside) and its resampled chords cut in by at most half the margin.
+  CHECK(b.mold.hull_clearance_mm >= 0.5 * margin);
+  CHECK(b.mold.hull_clearance_mm <= margin / std::cos(0.13 * std::numbers::pi));
+  CHECK(b.mold.hull_clearance_mm == Approx(least_hull_distance(b.mold.volume, b.object)).epsilon(1e-6));
+  CHECK(b.mold.hull_edge_mm >= MoldVolumeParams{}.hull_edge_factor * b.edge_mm * 0.5);
+}
+
+TEST_CASE("the lattice is graded away from M: coarse far from it, the finest next to it",
+          "[planner][volume]") {
+  // A 10 mm torus under a 10 mm margin: the volume is mostly far from M.
+  core::NullProgress none;
+  auto surface = analysis_surface(scaled_model("procedural/torus.stl", 10), coarse(), none);
+  REQUIRE(surface.has_value());
+  const core::Mesh& object = surface->mesh;
+  const double edge = surface->target_edge_mm;
+  const MoldVolumeParams defaults;
+  VolumeSeedParams params;
+  params.lattice_edge_mm = defaults.lattice_edge_factor * edge;
+  params.fine_band_mm = defaults.fine_band_factor * edge;
+  params.grading_cubes = defaults.grading_cubes;
+  params.hull_level = lattice_level(params, defaults.mold_margin_mm);
+  CHECK(params.hull_level >= 3);
+  CHECK(lattice_level(params, 0.5 * params.fine_band_mm) == 0);
+  CHECK(lattice_level(params, params.fine_band_mm + 2 * params.lattice_edge_mm) == 1);
+
+  const auto offset = offset_hull(object, defaults.mold_margin_mm,
+                                  std::ldexp(defaults.hull_edge_factor * edge, params.hull_level));
+  const SurfaceIndex object_index(object), hull_index(offset.mesh);
+  const auto seeds = volume_seeds(object, object_index, offset.mesh, hull_index, offset.clearance_mm, params);
+  // Lattice points beyond the band are sites of the coarser lattice their distance asks for (the
+  // hull's own grading may only ask for a finer one near ∂H, where the level is the hull's).
+  std::size_t far = 0, far_coarse = 0;
+  const double cube = params.lattice_edge_mm;
+  const auto box = core::bounding_box(offset.mesh);
+  for (std::size_t i = seeds.layer + seeds.hull_layer; i < seeds.points.size(); ++i) {
+    const auto& p = seeds.points[i];
+    const double d = core::norm(object_index.closest(p).point - p);
+    if (d < params.fine_band_mm + 4 * cube) continue;
+    ++far;
+    // The level of the site from its doubled lattice coordinates.
+    const core::Vec3 q = (p - box.min) * (2 / cube);
+    std::int64_t c[3];
+    for (int a = 0; a < 3; ++a) c[a] = std::llround(q[a]);
+    int level = 0;
+    while (level < 20) {
+      const std::int64_t m = std::int64_t{2} << (level + 1), h = std::int64_t{1} << (level + 1);
+      const bool corner = c[0] % m == 0 && c[1] % m == 0 && c[2] % m == 0;
+      const bool centre = c[0] % m == h && c[1] % m == h && c[2] % m == h;
+      if (!corner && !centre) break;
+      ++level;
+    }
+    far_coarse += level >= std::min(params.hull_level, lattice_level(params, d)) - 1;
+  }
+  INFO(far << " lattice points beyond the band, " << far_coarse << " of a level their distance allows");
+  CHECK(far > 0);
+  CHECK(far_coarse == far);
+  // And the estimate that guards the work agrees with the count, and is far below the uniform one.
+  const double estimate = lattice_point_estimate(object, object_index, offset.mesh, hull_index, params);
+  INFO(seeds.lattice << " lattice points, " << estimate << " estimated");
+  CHECK(estimate == Approx(static_cast<double>(seeds.lattice)).epsilon(0.1));
+  VolumeSeedParams uniform = params;
+  uniform.fine_band_mm = std::numeric_limits<double>::infinity();
+  uniform.hull_level = 0;
+  CHECK(lattice_point_estimate(object, object_index, offset.mesh, hull_index, uniform) > 5 * estimate);
+}
+
+TEST_CASE("a trefoil of 10, 100 or 400 mm meshes at the defaults with about the same number of tets",
+          "[planner][volume][slow]") {
+  // The margin stays 10 mm: a 10 mm knot sits in a mold 3× its size, a 400 mm one in a thin shell.
+  const double margin = MoldVolumeParams{}.mold_margin_mm;
+  std::size_t tets[3] = {};
+  int i = 0;
+  for (const double size : {10.0, 100.0, 400.0}) {
+    INFO(size << " mm");
+    const auto b = build("procedural/trefoil_knot_tube.stl", {}, size);
+    const auto& vol = b.mold.volume;
+    REQUIRE(check_invariants(vol).empty());
+    CHECK(vol.object_faces.size() == b.object.triangles.size());
+    CHECK(volume_sum(vol) == Approx(enclosed_volume(vol, b.object)).epsilon(1e-9));
+    // The silicone keeps its thickness in mm at every size.
+    CHECK(b.mold.hull_clearance_mm >= 0.5 * margin);
+    CHECK(b.mold.hull_clearance_mm == Approx(least_hull_distance(vol, b.object)).epsilon(1e-6));
+    // At the default edge (0.0065 × the diagonal) the 100 mm knot has about 1.25 million tets.
+    CHECK(vol.tets.size() < 2'000'000);
+    std::size_t at_object = 0, at_object_slivers = 0;
+    for (std::size_t t = 0; t < vol.tets.size(); ++t) {
+      int object = 0;
+      for (auto p : vol.tets[t]) object += vol.point_kind[p] == static_cast<std::uint8_t>(PointKind::Object);
+      if (object > 0) at_object += 1, at_object_slivers += smallest_dihedral_deg(vol, t) < 5;
+    }
+    CHECK(at_object_slivers < at_object / 200);
+    tets[i++] = vol.tets.size();
+  }
+  INFO("tets at 10, 100, 400 mm: " << tets[0] << ", " << tets[1] << ", " << tets[2]);
+  // Uniform at the analysis size, the 10 mm knot's mold would need about 30 times as many as the
+  // 100 mm one's (it was refused); graded, it needs about as many.
+  CHECK(tets[0] < 1.5 * tets[1]);
+  CHECK(tets[2] < 1.5 * tets[1]);
 }
