@@ -19,7 +19,7 @@ build: configure
 	cmake --build $(BUILD) -j$(JOBS)
 
 # The main job on the bundled examples: inspect a damaged download, repair it, inspect the
-# result, plan the cut layout of its mold; slice a metamold-like part into G-code; then print
+# result, plan its mold (cut layout, printable parts, pour plan); slice a metamold-like part into G-code; then print
 # our example G-code on a simulated two-printer workcell (a fresh journal).
 demo: build
 	mkdir -p $(DEMO_OUT)
@@ -32,7 +32,7 @@ demo: build
 	rm -rf out/workcell
 	$(MOLDCELL) workcell run configs/workcell/two_sims.json
 	$(MOLDCELL) workcell status configs/workcell/two_sims.json
-	@echo "demo outputs: $(DEMO_OUT)/trefoil_repaired.stl, the cut layout in $(DEMO_OUT)/plan/ (cut_layout.ply, volume.vtu, plan.json), $(DEMO_OUT)/metamold_fins.gcode, workcell journal in out/workcell/"
+	@echo "demo outputs: $(DEMO_OUT)/trefoil_repaired.stl, the mold in $(DEMO_OUT)/plan/ (plan.json, cut_layout.ply, volume.vtu, shell_1/2.stl, metamold_1/2.stl, silicone_1/2.stl, assembly.ply), $(DEMO_OUT)/metamold_fins.gcode, workcell journal in out/workcell/"
 
 test: test-release test-sanitize test-fuzz
 

@@ -1,13 +1,18 @@
-// moldcell plan MODEL -o DIR [--config FILE] [--repair]: the cut layout (issue 3).
+// moldcell plan MODEL -o DIR [--config FILE] [--repair] [--stage cut|mold] [--printer FILE]
+// [--silicone FILE] [--resin FILE]: the cut layout (issue 3) and the printable mold (issue 9).
 
 #include <filesystem>
 #include <iostream>
+#include <optional>
 
 #include <fmt/format.h>
 
+#include <moldcell/core/atomic_file.hpp>
 #include <moldcell/core/config.hpp>
 #include <moldcell/core/mesh_io.hpp>
+#include <moldcell/core/profiles.hpp>
 #include <moldcell/core/repair.hpp>
+#include <moldcell/planner/mold_design.hpp>
 #include <moldcell/planner/plan.hpp>
 #include <moldcell/planner/plan_output.hpp>
 
@@ -20,16 +25,71 @@ struct PlanOptions {
   std::string input;
   std::string output_dir;
   std::string config;
+  std::string stage = "mold";
+  std::string printer, silicone, resin;
   bool repair = false;
 };
+
+// A casting material profile of the given kind, or the built-in default.
+core::Result<core::CastingMaterialProfile> casting_material(const std::string& path, const char* kind,
+                                                            core::CastingMaterialProfile fallback) {
+  if (path.empty()) return fallback;
+  if (auto c = core::check_input_file(path); !c) return tl::unexpected(c.error());
+  auto m = core::load_material_profile(path);
+  if (!m) return tl::unexpected(m.error());
+  const auto* cast = std::get_if<core::CastingMaterialProfile>(&*m);
+  if (!cast || cast->kind != kind)
+    return core::fail(core::ErrorCode::Config, fmt::format("{}: is not a {} profile", path, kind));
+  return *cast;
+}
+
+core::CastingMaterialProfile default_resin() {
+  core::CastingMaterialProfile r;
+  r.name = "Generic casting resin (1A:1B by weight)";
+  r.kind = "resin";
+  r.density_g_cm3 = 1.1;
+  r.mix_ratio_a_per_b = 1;
+  r.pot_life_min = 10;
+  r.cure_time_min = 60;
+  r.viscosity_mpas = 200;
+  r.degas = true;
+  return r;
+}
 
 int run_plan(const PlanOptions& opt) {
   planner::PlanParams params;
   if (!opt.config.empty()) {
+    if (auto c = core::check_input_file(opt.config); !c) return report(c.error());
     auto loaded = core::load_config<planner::PlanParams>(opt.config);
     if (!loaded) return report(loaded.error());
     params = *loaded;
   }
+  core::PrinterProfile printer;
+  if (!opt.printer.empty()) {
+    if (auto c = core::check_input_file(opt.printer); !c) return report(c.error());
+    auto p = core::load_printer_profile(opt.printer);
+    if (!p) return report(p.error());
+    printer = *p;
+  }
+  auto silicone = casting_material(opt.silicone, "silicone", core::CastingMaterialProfile{});
+  if (!silicone) return report(silicone.error());
+  auto resin = casting_material(opt.resin, "resin", default_resin());
+  if (!resin) return report(resin.error());
+  // The output folder is checked before any planning: it may exist (as a folder) or be created
+  // in a writable folder.
+  const std::filesystem::path dir(opt.output_dir);
+  {
+    std::error_code ec;
+    const auto status = std::filesystem::status(dir, ec);
+    if (std::filesystem::exists(status) && !std::filesystem::is_directory(status))
+      return report({core::ErrorCode::InvalidArgument, fmt::format("{}: exists and is not a folder", dir.string())});
+    if (!std::filesystem::exists(status)) {
+      std::filesystem::create_directories(dir, ec);
+      if (ec) return report({core::ErrorCode::InvalidArgument, fmt::format("cannot create {}: {}", dir.string(), ec.message())});
+    }
+    if (auto c = core::check_output_path(dir / "plan.json"); !c) return report(c.error());
+  }
+  if (auto c = core::check_input_file(opt.input); !c) return report(c.error());
   auto read = core::read_mesh(opt.input);
   if (!read) return report(read.error());
   core::Mesh model = std::move(read->mesh);
@@ -41,20 +101,36 @@ int run_plan(const PlanOptions& opt) {
     model = std::move(repaired->mesh);
   }
   auto layout = planner::plan(model, opt.input, params, progress);
+  if (!layout) {
+    progress.finish();
+    return report(layout.error());
+  }
+  std::optional<planner::MoldDesign> design;
+  if (opt.stage == "mold") {
+    auto d = planner::plan_mold(model, *layout, params, *silicone, *resin, printer, progress);
+    if (!d) {
+      progress.finish();
+      return report(d.error());
+    }
+    design = std::move(*d);
+  }
   progress.finish();
-  if (!layout) return report(layout.error());
 
-  const std::filesystem::path dir(opt.output_dir);
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) return report({core::ErrorCode::Io, fmt::format("cannot create {}: {}", dir.string(), ec.message())});
   auto json = planner::plan_report(*layout, params);
   json["model"] = opt.input;
   json["repaired"] = opt.repair;
-  if (auto w = core::write_json_file(json, dir / "plan.json"); !w) return report(w.error());
+  json["stage"] = opt.stage;
+  if (design) {
+    json["mold"] = planner::mold_report(*design);
+    json["printer"] = printer.name;
+  }
+  // The plan.json goes last: it is the index of a complete output folder.
   if (auto w = planner::write_cut_layout_ply(dir / "cut_layout.ply", layout->membranes); !w) return report(w.error());
   if (auto w = planner::write_volume_vtu(dir / "volume.vtu", layout->volume.volume, layout->labels, &layout->cuts); !w)
     return report(w.error());
+  if (design)
+    if (auto w = planner::write_mold_files(dir, *design); !w) return report(w.error());
+  if (auto w = core::write_json_file(json, dir / "plan.json"); !w) return report(w.error());
 
   const auto& q = layout->quality;
   const auto& d = layout->directions;
@@ -76,25 +152,56 @@ int run_plan(const PlanOptions& opt) {
         c.unmerged_floating_pieces ? fmt::format(" ({} enclosed by the parting surface stay)", c.unmerged_floating_pieces)
                                    : std::string(),
         c.handles, c.completion_edges);
-  std::cout << fmt::format("pieces        {} + {} crumbs ({} with handles, {} off the shell): {}\n",
+  std::cout << fmt::format("pieces        {} + {} crumbs ({} with handles, {} with voids, {} off the shell): {}\n",
                            q.topology.pieces.size() - q.topology.crumbs, q.topology.crumbs,
-                           q.topology.pieces_with_handles, q.topology.pieces_off_shell,
+                           q.topology.pieces_with_handles, q.topology.pieces_with_voids, q.topology.pieces_off_shell,
                            q.topology.all_balls() ? "every piece is a topological ball" : "NOT demoldable");
   std::cout << fmt::format("angle at M    median {:.1f} deg", q.median_angle_deg);
   if (q.median_angle_unweighted_deg >= 0)
     std::cout << fmt::format(" (unweighted paths: {:.1f} deg)", q.median_angle_unweighted_deg);
-  std::cout << fmt::format("\ntime          {:.1f} s\noutputs       {} (cut_layout.ply, volume.vtu, plan.json)\n",
-                           total, dir.string());
+  std::cout << '\n';
+  if (design) {
+    const auto& s = design->solids;
+    const auto& r = s.resin;
+    std::cout << fmt::format("mold          voxels {:.3g} mm; shells lift along ±({:.3f}, {:.3f}, {:.3f})\n", s.voxel_mm,
+                             s.lift_axis.x, s.lift_axis.y, s.lift_axis.z);
+    std::cout << fmt::format("resin pour    up ({:.3f}, {:.3f}, {:.3f}), tilt {:.0f}°: trapped-air score {:.1f} mm² "
+                             "(+Z: {:.1f} mm²), {} vents\n",
+                             r.direction.x, r.direction.y, r.direction.z, r.tilt_deg, r.score_mm2,
+                             s.resin_score_plus_z_mm2, r.traps.size());
+    for (int k = 0; k < 2; ++k)
+      std::cout << fmt::format("silicone {}    {:.1f} mL = {:.1f} g ({:.1f} g A + {:.1f} g B), {} mix\n", k + 1,
+                               design->silicone[k].volume_ml, design->silicone[k].mass_g, design->silicone[k].part_a_g,
+                               design->silicone[k].part_b_g, design->silicone_material.name);
+    std::cout << fmt::format("resin         {:.1f} mL = {:.1f} g ({:.1f} g A + {:.1f} g B), {}\n",
+                             design->resin.volume_ml, design->resin.mass_g, design->resin.part_a_g,
+                             design->resin.part_b_g, design->resin_material.name);
+    std::cout << fmt::format("checks        {}\n", design->checks.pass ? "all pass" : "FAILED");
+    for (const auto& f : design->checks.failures) std::cout << "  failed: " << f << '\n';
+    for (const auto& w : s.warnings) std::cout << "warning: " << w << '\n';
+    for (const auto& t : design->times) total += t.seconds;
+  }
+  std::cout << fmt::format("time          {:.1f} s\noutputs       {} (plan.json, cut_layout.ply, volume.vtu{})\n", total,
+                           dir.string(), design ? ", shell_1/2.stl, metamold_1/2.stl, silicone_1/2.stl, assembly.ply" : "");
   return Ok;
 }
 
 void add_plan_command(CLI::App& root, Runner& chosen) {
   auto opt = std::make_shared<PlanOptions>();
-  auto* cmd = root.add_subcommand("plan", "Plan the cut layout of a two-piece composite mold");
+  auto* cmd = root.add_subcommand("plan", "Plan a two-piece composite mold: cut layout, printable parts, pour plan");
   cmd->add_option("model", opt->input, "Model file (STL, OBJ, OFF, PLY, optionally .gz), mm")->required();
   cmd->add_option("-o,--output", opt->output_dir, "Output directory")->required();
   cmd->add_option("--config", opt->config, "Planner config (JSON; see configs/planner.json)");
   cmd->add_flag("--repair", opt->repair, "Repair the model first (holes, orientation, self-intersections, voids)");
+  cmd->add_option("--stage", opt->stage, "Stop after the cut layout (cut) or build the printable mold (mold)")
+      ->check(CLI::IsMember({"cut", "mold"}))
+      ->capture_default_str();
+  cmd->add_option("--printer", opt->printer,
+                  "Printer profile JSON for the build volume (configs/printers/); default: a generic 200 mm printer");
+  cmd->add_option("--silicone", opt->silicone,
+                  "Silicone profile JSON (configs/materials/); default: platinum silicone 25A, 1A:1B, 1.08 g/cm³");
+  cmd->add_option("--resin", opt->resin,
+                  "Resin profile JSON (configs/materials/); default: a generic 1A:1B resin, 1.10 g/cm³");
   cmd->callback([&chosen, opt] { chosen = [opt] { return run_plan(*opt); }; });
 }
 

@@ -3,8 +3,10 @@
 // that model (VmHWM, reset before each model), the completion's work and the membrane angles.
 // Not a timed test.
 //
-//   bench_planner [--runs N] [--repair] [--compare-unweighted] MODEL...
-// Without models it runs dragon (repaired) and igea from the shared models folder.
+//   bench_planner [--runs N] [--repair] [--compare-unweighted] [--no-solids] [--voxel MM] MODEL...
+// Without models it runs dragon (repaired) and igea from the shared models folder. After the cut
+// layout it builds the mold solids (issue 9) at the default 0.25 mm voxels and prints each solids
+// stage, the checks, and the peak memory of the whole.
 
 #include <algorithm>
 #include <cstdio>
@@ -19,6 +21,7 @@
 
 #include <moldcell/core/mesh_io.hpp>
 #include <moldcell/core/repair.hpp>
+#include <moldcell/planner/mold_design.hpp>
 #include <moldcell/planner/plan.hpp>
 
 #ifndef MOLDCELL_MODELS_DIR
@@ -51,6 +54,7 @@ double median(std::vector<double> v) {
 int main(int argc, char** argv) {
   int runs = 3;
   bool repair = false;
+  bool solids = true;
   planner::PlanParams params;
   params.compare_unweighted = false;
   std::vector<std::pair<std::string, bool>> models;
@@ -58,6 +62,8 @@ int main(int argc, char** argv) {
     if (!std::strcmp(argv[i], "--runs") && i + 1 < argc) runs = std::max(1, std::atoi(argv[++i]));
     else if (!std::strcmp(argv[i], "--repair")) repair = true;
     else if (!std::strcmp(argv[i], "--compare-unweighted")) params.compare_unweighted = true;
+    else if (!std::strcmp(argv[i], "--no-solids")) solids = false;
+    else if (!std::strcmp(argv[i], "--voxel") && i + 1 < argc) params.solids.voxel_mm = std::atof(argv[++i]);
     else models.emplace_back(argv[i], repair);
   }
   if (models.empty()) {
@@ -81,7 +87,11 @@ int main(int argc, char** argv) {
     }
     reset_peak_rss();
     std::map<std::string, std::vector<double>> times;
-    std::vector<std::string> order;
+    std::vector<std::string> order, solid_order;
+    bool checks_pass = false;
+    std::vector<std::string> failures;
+    double voxel = 0;
+    std::size_t triangles = 0;
     planner::CutLayout last;
     for (int r = 0; r < runs; ++r) {
       core::NullProgress none;
@@ -98,7 +108,37 @@ int main(int argc, char** argv) {
       }
       times["total"].push_back(total);
       times["(mold volume thread, overlapping)"].push_back(layout->tetrahedra_s);
+      if (solids) {
+        core::PrinterProfile big;
+        big.bed_x_mm = big.bed_y_mm = big.max_z_mm = 1000;
+        auto design = planner::plan_mold(mesh, *layout, params, core::CastingMaterialProfile{},
+                                         core::CastingMaterialProfile{}, big, none);
+        if (!design) {
+          std::fprintf(stderr, "%s\n", design.error().message.c_str());
+          return 1;
+        }
+        double solid_total = 0;
+        for (const auto& [stage, t] : design->solids.times) {
+          const std::string key = "solids: " + stage;
+          if (!times.count(key)) solid_order.push_back(key);
+          times[key].push_back(t);
+          solid_total += t;
+        }
+        times["solids total"].push_back(solid_total);
+        for (const auto& t : design->times)
+          if (t.stage == "checks") times["checks"].push_back(t.seconds);
+        checks_pass = design->checks.pass;
+        failures = design->checks.failures;
+        voxel = design->solids.voxel_mm;
+        triangles = 0;
+        for (const auto* group : {&design->solids.shell, &design->solids.metamold, &design->solids.silicone})
+          for (const auto& part : *group) triangles += part.mesh.triangles.size();
+      }
       last = std::move(*layout);
+    }
+    if (solids) {
+      solid_order.push_back("solids total");
+      solid_order.push_back("checks");
     }
     order.push_back("total");
     order.push_back("(mold volume thread, overlapping)");
@@ -126,6 +166,13 @@ int main(int argc, char** argv) {
     for (const auto& stage : order) {
       const double t = median(times[stage]);
       std::printf("    %-22s %8.3f %8.3f\n", stage.c_str(), t, t / (tets * 1e-6));
+    }
+    if (solids) {
+      std::printf("  mold solids at %.3f mm voxels: %zu triangles in six parts, checks %s\n", voxel, triangles,
+                  checks_pass ? "pass" : "FAIL");
+      for (const auto& f : failures) std::printf("    failed: %s\n", f.c_str());
+      std::printf("  median of %d runs:        seconds\n", runs);
+      for (const auto& stage : solid_order) std::printf("    %-34s %8.3f\n", stage.c_str(), median(times[stage]));
     }
     const double rss = peak_rss_mb();
     std::printf("  peak RSS            %.0f MB (%.2f GB per million tets)\n", rss, rss / 1024.0 / (tets * 1e-6));

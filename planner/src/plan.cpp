@@ -8,6 +8,7 @@
 
 #include <fmt/format.h>
 
+#include <moldcell/core/repair.hpp>
 #include <moldcell/core/validate.hpp>
 #include <moldcell/planner/boundary_partition.hpp>
 
@@ -20,6 +21,16 @@
 
 namespace moldcell::planner {
 
+namespace detail {
+// removability.cpp: M1 on what plan() has at hand (saves recomputing the distance field).
+core::Result<Removability> removability(const CutLayout& layout, const PlanParams& params,
+                                        const RemovabilityParams& options, const EdgeGraph& graph,
+                                        const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
+                                        const DistanceField& distance, const SurfaceIndex& object_index,
+                                        const core::Mesh& hull_mesh, const HullQuery& hull,
+                                        core::Progress& progress);
+}  // namespace detail
+
 void describe(PlanParams& p, core::FieldVisitor& v) {
   v.object("analysis", [&](core::FieldVisitor& w) { describe(p.analysis, w); });
   v.object("directions", [&](core::FieldVisitor& w) { describe(p.directions, w); });
@@ -29,6 +40,10 @@ void describe(PlanParams& p, core::FieldVisitor& v) {
   v.object("completion", [&](core::FieldVisitor& w) { describe(p.completion, w); });
   v.object("meshing", [&](core::FieldVisitor& w) { describe(p.meshing, w); });
   v.object("smoothing", [&](core::FieldVisitor& w) { describe(p.smoothing, w); });
+  v.object("removability", [&](core::FieldVisitor& w) { describe(p.removability, w); });
+  v.object("solids", [&](core::FieldVisitor& w) { describe(p.solids, w); });
+  v.object("pour", [&](core::FieldVisitor& w) { describe(p.pour, w); });
+  v.object("checks", [&](core::FieldVisitor& w) { describe(p.checks, w); });
   v.field("compare_unweighted", p.compare_unweighted);
   v.field("check_self_intersections", p.check_self_intersections);
 }
@@ -186,6 +201,18 @@ core::Result<void> check_input(const core::Mesh& model, const std::string& name)
                                   name, report->reason));
   if (!report->outward)
     return core::fail(core::ErrorCode::InvalidMesh, fmt::format("{} is inside out; run with --repair", name));
+  // Debris shells (a voxel rebuild leaves zero-volume ones at thin tips) would be wrapped whole by
+  // one silicone piece (b2 > 0). The threshold is the repair's default, so --repair mends what this
+  // refuses.
+  const double min_shell_mm3 = core::RepairParams{}.min_shell_volume_mm3;
+  if (const auto tiny = core::tiny_shells(*report, min_shell_mm3); !tiny.empty()) {
+    double total_mm3 = 0;
+    for (auto s : tiny) total_mm3 += std::abs(report->shells[s].volume_mm3);
+    return core::fail(core::ErrorCode::InvalidMesh,
+                      fmt::format("{} has {} closed shell{} under {:g} mm³ ({:.3g} mm³ in all): debris that a "
+                                  "silicone piece would enclose; run with --repair, which drops them",
+                                  name, tiny.size(), tiny.size() == 1 ? "" : "s", min_shell_mm3, total_mm3));
+  }
   for (std::size_t s = 0; s < report->shells.size(); ++s)
     if (report->shells[s].enclosed_by >= 0)
       return core::fail(core::ErrorCode::Unsupported,
@@ -256,8 +283,8 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   core::Vec3 centre{};
   for (const auto& p : hull_mesh.vertices) centre += p;
   centre = centre / static_cast<double>(hull_mesh.vertices.size());
-  const HullQuery hull{&hull_index, centre, out.target_edge_mm * params.volume.hull_edge_factor,
-                       0.8 * params.volume.mold_margin_mm};
+  // The clearance the hull resampling measured (offset_hull), not a fraction of the margin.
+  const HullQuery hull{&hull_index, centre, out.volume.hull_edge_mm, out.volume.hull_clearance_mm};
   watch.lap("distances");
 
   const Context ctx{out.volume, vol,  graph,     tet_edges, *distance, object, object_index,
@@ -307,6 +334,14 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   out.quality.membrane_patches = out.membranes.patch_count;
   watch.lap("quality");
 
+  if (params.removability.enabled) {
+    auto m1 = detail::removability(out, params, params.removability, graph, tet_edges, *distance, object_index,
+                                   hull_mesh, hull, progress);
+    if (!m1) return tl::unexpected(m1.error());
+    out.removability = *m1;
+    watch.lap("removability");
+  }
+
   if (params.compare_unweighted) {
     EscapePathParams plain = params.escape;
     plain.weighted = false;
@@ -328,7 +363,9 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
                      {"hidden_fraction_d1", layout.directions.hidden_fraction_d1},
                      {"hidden_fraction_d2", layout.directions.hidden_fraction_d2},
                      {"hidden_fraction_pair", layout.directions.hidden_fraction_pair},
-                     {"directions_tested", layout.directions.directions_tested}};
+                     {"directions_tested", layout.directions.directions_tested},
+                     {"facing_fraction_pair", layout.directions.facing_fraction_pair},
+                     {"refine_evaluations", layout.directions.refine_evaluations}};
   const auto& vol = layout.volume.volume;
   std::size_t cut_tets = 0;
   for (auto m : layout.cuts.tet_edge_mask) cut_tets += m != 0;
@@ -343,6 +380,8 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
                  {"tets", vol.tets.size()},
                  {"edges", layout.edges},
                  {"hull_faces", vol.hull_faces.size()},
+                 {"hull_clearance_mm", layout.volume.hull_clearance_mm},
+                 {"hull_level", layout.volume.hull_level},
                  {"parting_edges", layout.parting_edges},
                  {"additional_edges", layout.additional_edges},
                  {"cut_tets", cut_tets},
@@ -368,6 +407,7 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
   j["quality"] = {{"pieces", pieces},
                   {"piece_count", q.topology.pieces.size()},
                   {"pieces_with_handles", q.topology.pieces_with_handles},
+                  {"pieces_with_voids", q.topology.pieces_with_voids},
                   {"pieces_off_shell", q.topology.pieces_off_shell},
                   {"crumbs", q.topology.crumbs},
                   {"all_pieces_balls", q.topology.all_balls()},
@@ -401,6 +441,7 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
                      {"completion_edges", c.completion_edges},
                      {"forced_vertices", c.forced_vertices},
                      {"completion_area_mm2_est", c.completion_area_mm2}};
+  j["removability"] = to_json(layout.removability);
   j["config"] = core::to_json(params);
   return j;
 }

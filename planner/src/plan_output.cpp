@@ -16,6 +16,8 @@
 
 #include <fmt/format.h>
 
+#include <moldcell/core/atomic_file.hpp>
+
 namespace moldcell::planner {
 
 static_assert(std::endian::native == std::endian::little, "the binary writers assume a little-endian host");
@@ -31,51 +33,30 @@ namespace {
 
 using core::ErrorCode;
 
-// Buffered file output that remembers whether any write failed.
+// The whole file in memory, written at the end through a temporary file and a rename, so that a
+// failed or interrupted run never leaves a truncated file.
 class Sink {
  public:
-  explicit Sink(const std::filesystem::path& path) : out_(path, std::ios::binary) { buf_.reserve(kChunk + 256); }
-  bool opened() const { return bool(out_); }
+  explicit Sink(const std::filesystem::path& path) : path_(path) {}
   template <class T>
   void put(T v) {
     char bytes[sizeof(T)];
     std::memcpy(bytes, &v, sizeof(T));
     buf_.append(bytes, sizeof(T));
-    maybe_flush();
   }
   template <class... Args>
   void text(fmt::format_string<Args...> f, Args&&... args) {
     fmt::format_to(std::back_inserter(buf_), f, std::forward<Args>(args)...);
-    maybe_flush();
   }
-  // Flushes and closes; false when anything failed.
-  bool finish() {
-    flush();
-    out_.close();
-    return !out_.fail();
-  }
+  core::Result<void> finish() { return core::write_file_atomic(path_, buf_); }
 
  private:
-  static constexpr std::size_t kChunk = std::size_t{1} << 20;
-  void maybe_flush() {
-    if (buf_.size() >= kChunk) flush();
-  }
-  void flush() {
-    out_.write(buf_.data(), std::streamsize(buf_.size()));
-    buf_.clear();
-  }
-  std::ofstream out_;
+  std::filesystem::path path_;
   std::string buf_;
 };
 
-core::Result<void> finish(Sink& sink, const std::filesystem::path& path) {
-  if (!sink.finish()) return core::fail(ErrorCode::Io, path.string() + ": cannot write the file (disk full or no permission?)");
-  return {};
-}
+core::Result<void> finish(Sink& sink, const std::filesystem::path&) { return sink.finish(); }
 
-core::Result<void> open_failed(const std::filesystem::path& path) {
-  return core::fail(ErrorCode::Io, path.string() + ": cannot create the file (does its folder exist and is it writable?)");
-}
 
 // ---------------------------------------------------------------------------------------------
 // cut_layout.ply
@@ -97,7 +78,6 @@ core::Result<void> write_cut_layout_ply(const std::filesystem::path& path, const
     for (auto i : t)
       if (i >= nv) return core::fail(ErrorCode::InvalidArgument, fmt::format("{}: a face has the out-of-range index {}", path.string(), i));
   Sink out(path);
-  if (!out.opened()) return open_failed(path);
   out.text("ply\nformat {} 1.0\n", params.binary ? "binary_little_endian" : "ascii");
   out.text("comment moldcell cut layout: parting membranes blue, additional membranes red\n");
   out.text("comment kind 0 parting, 1 additional; constraint 0 interior, 1 on M, 2 on hull, 3 polyline\n");
@@ -298,7 +278,6 @@ core::Result<void> write_volume_vtu(const std::filesystem::path& path, const Tet
   cells.push_back(make_array<std::uint8_t>("types", "UInt8", 1, nt, [](std::size_t) { return std::uint8_t(10); }));
 
   Sink out(path);
-  if (!out.opened()) return open_failed(path);
   const bool binary = params.binary;
   std::uint64_t offset = 0;
   std::vector<const VtuArray*> appended;

@@ -2,7 +2,8 @@
 // The cut-layout planner (issue 3, paper §4): analysis surface → parting directions → mold
 // volume (TetGen) → boundary partition → escape paths → parting and additional membrane edges →
 // topological completion (every piece a ball) → membrane surface (marching tetrahedra) →
-// smoothing, with the quality figures of DESIGN.md.
+// smoothing, with the quality figures of DESIGN.md. mold_design.hpp turns it into the printable
+// mold (paper §5).
 
 #include <string>
 #include <vector>
@@ -18,8 +19,12 @@
 #include <moldcell/planner/escape_paths.hpp>
 #include <moldcell/planner/membrane_edges.hpp>
 #include <moldcell/planner/membrane_mesh.hpp>
+#include <moldcell/planner/mold_checks.hpp>
+#include <moldcell/planner/mold_solids.hpp>
 #include <moldcell/planner/mold_volume.hpp>
 #include <moldcell/planner/parting_directions.hpp>
+#include <moldcell/planner/pour_analysis.hpp>
+#include <moldcell/planner/removability.hpp>
 #include <moldcell/planner/smoothing.hpp>
 #include <moldcell/planner/tet_volume.hpp>
 #include <moldcell/planner/topological_completion.hpp>
@@ -35,6 +40,12 @@ struct PlanParams {
   CompletionParams completion;
   MembraneParams meshing;
   SmoothingParams smoothing;
+  /// M1 of the mold-planner notes §6.2 on the final membranes (removability.hpp).
+  RemovabilityParams removability;
+  /// The printable mold (mold_solids.hpp), the pour analysis and the checks of the parts.
+  MoldSolidParams solids;
+  PourParams pour;
+  MoldCheckParams checks;
   /// Also plan with plain Euclidean escape paths and report that layout's median membrane
   /// angle at M next to the weighted one (shows what the weighting does; costs a second
   /// escape-path, membrane and meshing pass). Default true.
@@ -82,6 +93,8 @@ struct CutLayout {
   /// `completion` for what was pruned and added), and all edges of the volume.
   std::size_t parting_edges = 0, additional_edges = 0, edges = 0;
   CompletionStats completion;
+  /// M1: the silicone that cannot escape, measured on the final smoothed membranes.
+  Removability removability;
   /// The membrane test's work: loops built, their spanning triangles, and how many of those
   /// needed the exact AABB test (the rest were rejected by the clearance-ball test).
   std::size_t loops_tested = 0, loop_triangles = 0, loop_triangles_exact = 0;
