@@ -1172,17 +1172,32 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         part.mesh = mesh_part(*grids[kind][k], params, voxel, &part.crumbs_dropped);
         if (part.mesh.empty())
           return core::fail(core::ErrorCode::Internal, fmt::format("{} came out empty", part.name));
+        // Silicone pieces are untangled after the snap below.
+        core::Result<std::size_t> left = kind == 2 ? core::Result<std::size_t>(0) : vdb::untangle(part.mesh, 6);
+        if (!left) return tl::unexpected(left.error());
         if (kind == 2) {
           // Meshing rounds the edge where the parting surface meets M on both pieces, which
-          // would leave a groove on the cast: vertices within a voxel of M go onto M.
-          for (auto& v : part.mesh.vertices) {
-            Vec3d q = vdb::to_vdb(v);
-            const float d = model_probe(q);
-            if (std::abs(d) < voxel) v = vdb::from_vdb(q - model_probe.normal(q) * d);
+          // would leave a groove on the cast: vertices near M go onto M, in a band of three
+          // voxels along the parting line (where the parting surface meets M at a slant the
+          // wedge is rounded off over that much) and of one voxel elsewhere. Where the wide
+          // band folds the surface beyond what untangling mends, the narrow band alone.
+          for (const double wide : {3.0, 1.0}) {
+            core::Mesh snapped = part.mesh;
+            for (auto& v : snapped.vertices) {
+              const Vec3d q = vdb::to_vdb(v);
+              const float d = model_probe(q);
+              const double reach = std::abs(side_of(q)) < 3 * voxel ? wide * voxel : voxel;
+              if (std::abs(d) < std::min(reach, 0.999 * band)) v = vdb::from_vdb(q - model_probe.normal(q) * d);
+            }
+            auto still = vdb::untangle(snapped, 6);
+            if (!still) return tl::unexpected(still.error());
+            if (*still == 0 || wide == 1.0) {
+              part.mesh = std::move(snapped);
+              left = still;
+              break;
+            }
           }
         }
-        auto left = vdb::untangle(part.mesh, 6);
-        if (!left) return tl::unexpected(left.error());
         if (*left > 0)
           out.warnings.push_back(fmt::format("{} keeps {} self-intersecting face pairs after untangling", part.name, *left));
         part.volume_mm3 = core::signed_volume(part.mesh);
