@@ -7,6 +7,7 @@
 #include <moldcell/planner/mold_checks.hpp>
 
 #include <algorithm>
+#include <unordered_map>
 #include <atomic>
 #include <bit>
 #include <chrono>
@@ -1061,10 +1062,41 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
         return false;
       return fin_tree.distance(p) <= fin_reach;
     };
+    // Slit balls bucketed on a grid of their largest diameter.
+    std::unordered_map<std::uint64_t, std::vector<std::pair<Vec3, double>>> ball_cells;
+    double ball_cell = 1;
+    if (in.slit_balls) {
+      for (const auto& b : *in.slit_balls) ball_cell = std::max(ball_cell, 2 * (b.second + vb));
+      for (const auto& b : *in.slit_balls) {
+        const auto key = [&](const Vec3& p) {
+          return (static_cast<std::uint64_t>(std::int64_t(std::floor(p.x / ball_cell)) & 0x1fffff) << 42) |
+                 (static_cast<std::uint64_t>(std::int64_t(std::floor(p.y / ball_cell)) & 0x1fffff) << 21) |
+                 static_cast<std::uint64_t>(std::int64_t(std::floor(p.z / ball_cell)) & 0x1fffff);
+        };
+        ball_cells[key(b.first)].push_back(b);
+      }
+    }
+    auto in_slit_ball = [&](const Vec3& p) {
+      if (ball_cells.empty()) return false;
+      const std::int64_t cx = std::int64_t(std::floor(p.x / ball_cell)), cy = std::int64_t(std::floor(p.y / ball_cell)),
+                         cz = std::int64_t(std::floor(p.z / ball_cell));
+      for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dz = -1; dz <= 1; ++dz) {
+            const std::uint64_t k = (static_cast<std::uint64_t>((cx + dx) & 0x1fffff) << 42) |
+                                    (static_cast<std::uint64_t>((cy + dy) & 0x1fffff) << 21) |
+                                    static_cast<std::uint64_t>((cz + dz) & 0x1fffff);
+            const auto it = ball_cells.find(k);
+            if (it == ball_cells.end()) continue;
+            for (const auto& [c, r] : it->second)
+              if (core::norm(p - c) <= r + vb) return true;
+          }
+      return false;
+    };
     auto excluded = [&](const Vec3& p) {
       for (std::size_t c = 0; c < channels.size(); ++c)
         if (is_resin(channels[c].kind) && world_caps[c].excess(p) <= vb) return true;
-      return in_fin_zone(p);
+      return in_fin_zone(p) || in_slit_ball(p);
     };
     {
       CavityFidelity& cf = out.cavity;

@@ -72,6 +72,7 @@ core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& lay
   std::vector<std::array<core::Vec3, 3>> fins = d.solids.fins[0];
   fins.insert(fins.end(), d.solids.fins[1].begin(), d.solids.fins[1].end());
   in.fins = &fins;
+  in.slit_balls = &d.solids.slit_balls;
   MoldCheckParams check_params = params.checks;
   auto checks = check_mold(in, check_params, progress);
   if (!checks) return tl::unexpected(checks.error());

@@ -769,6 +769,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
           const double r = std::min({bead_cap, 0.5 * params.fin_mm + std::abs(side_of(x)) + voxel,
                                      std::max(0.5 * params.fin_mm, static_cast<double>(model_probe(x)))});
           beads[side == 1 ? 0 : 1].emplace_back(x, r);
+          out.slit_balls.emplace_back(vdb::from_vdb(x), r);
         }
       }
     }

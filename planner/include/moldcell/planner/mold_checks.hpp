@@ -113,6 +113,9 @@ struct MoldCheckInput {
   double fin_mm = 1.2;            ///< metamold fin thickness
   /// The membrane triangles that were thickened into fins (mid-surfaces of the fins).
   const std::vector<std::array<core::Vec3, 3>>* fins = nullptr;
+  /// Balls (centre, radius, mm) that widen the fins' slits where they meet the parting surface;
+  /// like the slits, excluded from the cavity's fidelity. May be null.
+  const std::vector<std::pair<core::Vec3, double>>* slit_balls = nullptr;
 };
 
 /// Check a: one part's mesh.

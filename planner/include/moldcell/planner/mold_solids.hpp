@@ -173,6 +173,8 @@ struct MoldSolids {
   double hull_relabelled_fraction = 0;
   /// The additional membranes as thickened into the fins of metamold k (model frame).
   std::array<std::vector<std::array<core::Vec3, 3>>, 2> fins;
+  /// The balls that widen the slits where fins meet the parting surface (centre, radius, mm).
+  std::vector<std::pair<core::Vec3, double>> slit_balls;
   std::vector<std::string> warnings;
   std::vector<std::pair<std::string, double>> times;  ///< stage, s
 };
