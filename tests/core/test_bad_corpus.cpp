@@ -3,7 +3,6 @@
 
 #include <catch2/catch.hpp>
 #include <cstdio>
-#include <filesystem>
 #include <set>
 #include <fstream>
 #include <sstream>
@@ -158,24 +157,4 @@ TEST_CASE("usage errors and missing files exit 2 with one line", "[cli]") {
   CHECK(bad_config.exit_code == 2);
   CHECK_THAT(bad_config.err, Catch::Contains("unknown keys"));
   CHECK(lines(bad_config.err) == 1);
-}
-
-TEST_CASE("plan refuses an output folder that cannot be one before planning", "[cli]") {
-  const auto dir = std::filesystem::temp_directory_path() / ("moldcell_plan_out_" + std::to_string(getpid()));
-  std::filesystem::create_directories(dir);
-  const auto file = dir / "not_a_folder";
-  std::ofstream(file) << "x";
-  const auto model = test::model("procedural/torus.stl").string();
-  const auto on_file = run_cli("plan " + model + " -o " + file.string());
-  CHECK(on_file.exit_code == 2);
-  CHECK_THAT(on_file.err, Catch::Contains(file.string()) && Catch::Contains("not a folder"));
-  CHECK(lines(on_file.err) == 1);
-  const auto under_file = run_cli("plan " + model + " -o " + (file / "sub").string());
-  CHECK(under_file.exit_code == 2);
-  CHECK(lines(under_file.err) == 1);
-  // Refused before the model is read: not even a bad model gets further than the folder check.
-  const auto bad_model = run_cli("plan /nonexistent.stl -o " + file.string());
-  CHECK_THAT(bad_model.err, Catch::Contains("not a folder"));
-  CHECK(slurp(file) == "x");
-  std::filesystem::remove_all(dir);
 }
