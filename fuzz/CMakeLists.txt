@@ -5,6 +5,7 @@ add_executable(fuzz_mesh_readers
   ${PROJECT_SOURCE_DIR}/core/src/mesh_io.cpp
   ${PROJECT_SOURCE_DIR}/core/src/mesh.cpp
   ${PROJECT_SOURCE_DIR}/core/src/error.cpp
+  ${PROJECT_SOURCE_DIR}/core/src/atomic_file.cpp
 )
 target_include_directories(fuzz_mesh_readers PRIVATE ${PROJECT_SOURCE_DIR}/core/include)
 target_link_libraries(fuzz_mesh_readers PRIVATE tl::expected fmt::fmt ZLIB::ZLIB)
