@@ -57,7 +57,7 @@ test-fuzz: deps
 	cmake --build $(FUZZ_BUILD) -j$(JOBS) --target fuzz_mesh_readers
 	mkdir -p $(FUZZ_BUILD)/corpus
 	$(FUZZ_BUILD)/fuzz/fuzz_mesh_readers -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048 -max_len=65536 \
-	  -print_final_stats=1 $(FUZZ_BUILD)/corpus fuzz/seeds ../shared/models/bad
+	  -print_final_stats=1 -artifact_prefix=$(FUZZ_BUILD)/ $(FUZZ_BUILD)/corpus fuzz/seeds ../shared/models/bad
 
 clean:
 	rm -rf $(BUILD) $(ASAN_BUILD) $(FUZZ_BUILD) out
