@@ -1142,9 +1142,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         },
         vdb::index_box(hull_box, *xform, static_cast<int>(plug / voxel) + 4), xform, 1.0);
     const double joint = std::max(3.0, 4 * voxel);  // the lip overlaps the metamold's own ∂H by this
-    // and reaches half a voxel into shell k's split face: meshing rounds the edges where the two
+    // and reaches a voxel into shell k's split face: meshing rounds the edges where the two
     // parts meet ∂H by up to that much, which would leave a slit along the parting line.
-    const double seal = 0.5 * voxel;
+    const double seal = voxel;
     for (int k = 0; k < 2; ++k) {
       auto sil_channels = channel_grid(silicone_set[k]);
       silicone_grid[k] = subtract(*piece[k], *resin_grid);
