@@ -118,11 +118,11 @@ int main(int argc, char** argv) {
           return 1;
         }
         double solid_total = 0;
-        for (const auto& [stage, t] : design->solids.times) {
-          const std::string key = "solids: " + stage;
+        for (const auto& t : design->solids.times) {
+          const std::string key = "solids: " + t.stage;
           if (!times.count(key)) solid_order.push_back(key);
-          times[key].push_back(t);
-          solid_total += t;
+          times[key].push_back(t.seconds);
+          solid_total += t.seconds;
         }
         times["solids total"].push_back(solid_total);
         for (const auto& t : design->times)

@@ -89,8 +89,7 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
   // Per block: nullptr and 0 = outside, nullptr and 1 = inside tile, else the leaf.
   std::vector<Leaf*> leaves(origins.size(), nullptr);
   std::vector<std::uint8_t> inside(origins.size(), 0);
-  const double reach = lipschitz * h * (Leaf::DIM * std::sqrt(3.0) / 2) + background;
-  // Octree descent inside a block: a cube whose centre value is further from zero than the field
+  // Octree descent in each block of 8³ (the block itself first): a cube whose centre value is further from zero than the field
   // can change over it (lipschitz × half diagonal + band) is filled without evaluating its voxels.
   struct Walker {
     const Field& f;
@@ -105,9 +104,13 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
         for (int j = 0; j < size; ++j)
           for (int k = 0; k < size; ++k) {
             const openvdb::Coord ijk = o.offsetBy(i, j, k);
-            if (box.isInside(ijk)) leaf->setValueOff(ijk, -background);
+            if (box.isInside(ijk)) {
+              leaf->setValueOff(ijk, -background);
+              any_inside = true;
+            } else {
+              any_outside = true;
+            }
           }
-      any_inside = true;
     }
     void visit(const openvdb::Coord& o, int size) {
       if (size > 1 && lipschitz > 0) {
@@ -147,14 +150,6 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, origins.size(), 16), [&](const auto& range) {
     for (std::size_t b = range.begin(); b != range.end(); ++b) {
       const auto& o = origins[b];
-      if (lipschitz > 0) {
-        const double c = f(xform->indexToWorld(openvdb::Vec3d(o.x() + 3.5, o.y() + 3.5, o.z() + 3.5)));
-        if (c > reach) continue;
-        if (c < -reach && box.isInside(openvdb::CoordBBox(o, o.offsetBy(Leaf::DIM - 1)))) {
-          inside[b] = 1;
-          continue;
-        }
-      }
       auto leaf = std::make_unique<Leaf>(o, background, false);
       Walker w{f, *xform, box, lipschitz, h, background, leaf.get()};
       w.visit(o, Leaf::DIM);

@@ -1,12 +1,13 @@
 #include <moldcell/planner/mold_design.hpp>
 
-#include <chrono>
 #include <cstring>
 
 #include <fmt/format.h>
 
 #include <moldcell/core/atomic_file.hpp>
 #include <moldcell/core/mesh_io.hpp>
+
+#include "stopwatch.hpp"
 
 namespace moldcell::planner {
 
@@ -23,7 +24,7 @@ CastQuantity cast_quantity(double volume_mm3, const core::CastingMaterialProfile
 
 namespace {
 
-// Volume of a channel's cylinder (and funnel cone) between `from_t` and its end, mm³.
+// Volume of a channel's cylinder and funnel cone, start to end, mm³.
 double channel_volume(const Channel& c) {
   const double len = core::norm(c.end - c.start);
   const double r = 0.5 * c.diameter_mm;
@@ -44,17 +45,12 @@ core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& lay
   MoldDesign d;
   d.silicone_material = silicone;
   d.resin_material = resin;
-  auto t0 = std::chrono::steady_clock::now();
-  auto lap = [&](const char* stage) {
-    const auto now = std::chrono::steady_clock::now();
-    d.times.push_back({stage, std::chrono::duration<double>(now - t0).count()});
-    t0 = now;
-  };
+  Stopwatch watch(d.times);
   auto solids = build_mold_solids(model, layout, params.volume.mold_margin_mm, params.solids, params.pour, printer,
                                   progress);
   if (!solids) return tl::unexpected(solids.error());
   d.solids = std::move(*solids);
-  lap("mold solids");
+  watch.lap("mold solids");
 
   d.removability = layout.removability;
 
@@ -77,7 +73,7 @@ core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& lay
   auto checks = check_mold(in, check_params, progress);
   if (!checks) return tl::unexpected(checks.error());
   d.checks = std::move(*checks);
-  lap("checks");
+  watch.lap("checks");
 
   for (int k = 0; k < 2; ++k) d.silicone[k] = cast_quantity(d.solids.silicone[k].volume_mm3, silicone);
   double resin_mm3 = core::signed_volume(model);
@@ -246,7 +242,7 @@ nlohmann::json mold_report(const MoldDesign& d) {
   };
   json times = json::object();
   double total = 0;
-  for (const auto& [stage, t] : s.times) times["solids: " + stage] = t;
+  for (const auto& t : s.times) times["solids: " + t.stage] = t.seconds;
   for (const auto& t : d.times) {
     times[t.stage] = t.seconds;
     total += t.seconds;

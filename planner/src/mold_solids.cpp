@@ -16,6 +16,7 @@
 #include <moldcell/planner/pour_analysis.hpp>
 
 #include "level_set.hpp"
+#include "stopwatch.hpp"
 
 namespace moldcell::planner {
 
@@ -418,7 +419,6 @@ class SplitSurface {
       }
     return out;
   }
-  const Frame& frame() const { return f_; }
 
  private:
   Frame f_;
@@ -528,19 +528,6 @@ class SphereSet {
   std::unordered_map<std::uint64_t, std::vector<std::uint32_t>> buckets_;
 };
 
-class Timer {
- public:
-  explicit Timer(std::vector<std::pair<std::string, double>>& t) : t_(t) {}
-  void lap(const char* stage) {
-    const auto now = std::chrono::steady_clock::now();
-    t_.emplace_back(stage, std::chrono::duration<double>(now - last_).count());
-    last_ = now;
-  }
-
- private:
-  std::vector<std::pair<std::string, double>>& t_;
-  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
-};
 
 Grid::Ptr copy(const Grid& g) { return g.deepCopy(); }
 Grid::Ptr intersect(const Grid& a, const Grid& b) { return openvdb::tools::csgIntersectionCopy(a, b); }
@@ -632,7 +619,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
                                            const core::PrinterProfile& printer, core::Progress& progress) {
   vdb::initialize();
   MoldSolids out;
-  Timer timer(out.times);
+  Stopwatch timer(out.times);
   const TetVolume& vol = layout.volume.volume;
   if (vol.hull_faces.empty() || vol.hull_side.size() != vol.hull_faces.size() ||
       layout.labels.point_side.size() != vol.points.size())
@@ -703,7 +690,6 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
                                          1e5, 1.2e7);
     const Dense sides = side_field(vol, point_side, field_box, side_cells);
     const Noise noise(params.noise_seed);
-    const vdb::Probe hull_probe(*hull_ls);
     const double amplitude = params.noise_amplitude_mm, wavelength = params.noise_wavelength_mm;
     auto side_of = [&](const Vec3d& x) -> double {
       double g = sides.sample(x);
@@ -1020,6 +1006,12 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     timer.lap("channels");
     if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
+    // ∂H's distance further out than the CSG band (keys, lips, plugs below); the lip is two
+    // nozzle widths thick, at least 1 mm.
+    const double lip = std::max(2 * printer.nozzle_diameter_mm, 1.0);
+    auto wide_hull = vdb::mesh_level_set(hull, xform, static_cast<float>(std::max(lip, 2.0) / voxel + vdb::kHalfBand + 1));
+    const vdb::Probe wide_probe(*wide_hull);
+
     // Keys between the shell halves: cones on half 2 standing up into sockets of half 1, where
     // the split surface crosses the most shell material.
     struct Key {
@@ -1042,7 +1034,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         double first = -1, last = -1;
         for (double t = 0; t < 4 * wall + params.key_diameter_mm; t += 0.25 * voxel + 0.05) {
           const Vec3d x = p0 + d * t;
-          const bool material = prism(x) < 0 && hull_probe(x) > 0;
+          const bool material = prism(x) < 0 && wide_probe(x) > 0;
           if (material && first < 0) first = t;
           if (material) last = t;
           if (!material && first >= 0) break;
@@ -1131,9 +1123,6 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // by up to a hull edge there), shell k does not cover it: metamold k gets a lip over that
     // patch, just outside ∂H in the other shell's space, so that its container stays closed. The
     // lip runs on over the metamold's own face of ∂H by `joint` mm to be one solid with it.
-    const double lip = std::max(2 * printer.nozzle_diameter_mm, 1.0);
-    auto wide_hull = vdb::mesh_level_set(hull, xform, static_cast<float>(std::max(lip, 2.0) / voxel + vdb::kHalfBand + 1));
-    const vdb::Probe wide_probe(*wide_hull);
     const double plug = 2.0;
     auto plug_zone = vdb::sample(
         [&](const Vec3d& x) {
@@ -1248,10 +1237,6 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         if (cost < best_cost) best_cost = cost, best = d;
       }
       place_part(m, best, printer);
-      auto& sil = out.silicone[k];
-      place_part(sil, up * -1.0, printer);
-      sil.fits = true;
-      sil.fit_note.clear();
     }
     for (const auto* group : {&out.shell, &out.metamold})
       for (const auto& p : *group)

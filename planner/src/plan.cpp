@@ -16,6 +16,7 @@
 #include "edge_graph.hpp"
 #include "escape_paths.hpp"
 #include "membrane_edges.hpp"
+#include "stopwatch.hpp"
 #include "surface_index.hpp"
 #include "topological_completion.hpp"
 
@@ -61,19 +62,6 @@ class CancelOnly final : public core::Progress {
   const core::Progress& parent_;
 };
 
-class Stopwatch {
- public:
-  explicit Stopwatch(std::vector<StageTime>& times) : times_(times) {}
-  void lap(const char* stage) {
-    const auto now = std::chrono::steady_clock::now();
-    times_.push_back({stage, std::chrono::duration<double>(now - last_).count()});
-    last_ = now;
-  }
-
- private:
-  std::vector<StageTime>& times_;
-  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
-};
 
 double median(std::vector<double> values) {
   if (values.empty()) return 0;

@@ -33,6 +33,7 @@
 #include <moldcell/core/mesh.hpp>
 #include <moldcell/core/profiles.hpp>
 #include <moldcell/core/progress.hpp>
+#include <moldcell/planner/stage_time.hpp>
 
 namespace moldcell::planner {
 
@@ -176,7 +177,7 @@ struct MoldSolids {
   /// The balls that widen the slits where fins meet the parting surface (centre, radius, mm).
   std::vector<std::pair<core::Vec3, double>> slit_balls;
   std::vector<std::string> warnings;
-  std::vector<std::pair<std::string, double>> times;  ///< stage, s
+  std::vector<StageTime> times;
 };
 
 struct CutLayout;

@@ -26,6 +26,7 @@
 #include <moldcell/planner/pour_analysis.hpp>
 #include <moldcell/planner/removability.hpp>
 #include <moldcell/planner/smoothing.hpp>
+#include <moldcell/planner/stage_time.hpp>
 #include <moldcell/planner/tet_volume.hpp>
 #include <moldcell/planner/topological_completion.hpp>
 
@@ -55,11 +56,6 @@ struct PlanParams {
   bool check_self_intersections = true;
 };
 void describe(PlanParams& p, core::FieldVisitor& v);
-
-struct StageTime {
-  std::string stage;
-  double seconds = 0;
-};
 
 /// Figures that say whether the cut layout is good (DESIGN.md "What makes a mold good").
 struct PlanQuality {
