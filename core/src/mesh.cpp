@@ -81,4 +81,16 @@ void append(Mesh& a, const Mesh& b) {
   for (auto t : b.triangles) a.triangles.push_back({t[0] + offset, t[1] + offset, t[2] + offset});
 }
 
+void append_clockwise_quad(Mesh& mesh, const std::array<std::uint32_t, 4>& q) {
+  const double d02 = norm(mesh.vertices[q[0]] - mesh.vertices[q[2]]);
+  const double d13 = norm(mesh.vertices[q[1]] - mesh.vertices[q[3]]);
+  if (d02 <= d13) {
+    mesh.triangles.push_back({q[2], q[1], q[0]});
+    mesh.triangles.push_back({q[3], q[2], q[0]});
+  } else {
+    mesh.triangles.push_back({q[3], q[1], q[0]});
+    mesh.triangles.push_back({q[3], q[2], q[1]});
+  }
+}
+
 }  // namespace moldcell::core

@@ -73,18 +73,7 @@ Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, d
     r.mesh.triangles.reserve(out_triangles.size() + 2 * out_quads.size());
     // OpenVDB winds its output clockwise seen from outside: reverse to counter-clockwise.
     for (const auto& t : out_triangles) r.mesh.triangles.push_back({t[2], t[1], t[0]});
-    for (const auto& q : out_quads) {
-      // Split along the shorter diagonal for better triangles.
-      const double d02 = norm(r.mesh.vertices[q[0]] - r.mesh.vertices[q[2]]);
-      const double d13 = norm(r.mesh.vertices[q[1]] - r.mesh.vertices[q[3]]);
-      if (d02 <= d13) {
-        r.mesh.triangles.push_back({q[2], q[1], q[0]});
-        r.mesh.triangles.push_back({q[3], q[2], q[0]});
-      } else {
-        r.mesh.triangles.push_back({q[3], q[1], q[0]});
-        r.mesh.triangles.push_back({q[3], q[2], q[1]});
-      }
-    }
+    for (const auto& q : out_quads) append_clockwise_quad(r.mesh, {q[0], q[1], q[2], q[3]});
     if (signed_volume(r.mesh) < 0)
       for (auto& t : r.mesh.triangles) std::swap(t[1], t[2]);
     if (progress) progress->update("voxel remesh", 1.0);

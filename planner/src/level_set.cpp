@@ -181,19 +181,9 @@ core::Mesh to_mesh(const Grid& grid, double adaptivity, double min_volume_mm3, s
   auto snap = [](float c) { return std::round(static_cast<double>(c) * 8192.0) / 8192.0; };
   for (const auto& p : points) mesh.vertices.push_back({snap(p.x()), snap(p.y()), snap(p.z())});
   mesh.triangles.reserve(triangles.size() + 2 * quads.size());
-  // OpenVDB winds its polygons clockwise seen from outside; quads split along the shorter diagonal.
+  // OpenVDB winds its polygons clockwise seen from outside.
   for (const auto& t : triangles) mesh.triangles.push_back({t[2], t[1], t[0]});
-  for (const auto& q : quads) {
-    const double d02 = core::norm(mesh.vertices[q[0]] - mesh.vertices[q[2]]);
-    const double d13 = core::norm(mesh.vertices[q[1]] - mesh.vertices[q[3]]);
-    if (d02 <= d13) {
-      mesh.triangles.push_back({q[2], q[1], q[0]});
-      mesh.triangles.push_back({q[3], q[2], q[0]});
-    } else {
-      mesh.triangles.push_back({q[3], q[1], q[0]});
-      mesh.triangles.push_back({q[3], q[2], q[1]});
-    }
-  }
+  for (const auto& q : quads) core::append_clockwise_quad(mesh, {q[0], q[1], q[2], q[3]});
   core::weld_exact(mesh);
   std::erase_if(mesh.triangles, [](const core::Triangle& t) { return t[0] == t[1] || t[1] == t[2] || t[0] == t[2]; });
   core::compact_vertices(mesh);

@@ -35,6 +35,9 @@ void compact_vertices(Mesh& mesh);
 /// Merges vertices with bit-identical coordinates (the way STL files are welded).
 /// Returns the number of vertices removed.
 std::size_t weld_exact(Mesh& mesh);
+/// Appends the quad q, wound clockwise seen from outside (as OpenVDB's volumeToMesh writes its
+/// polygons), as two counter-clockwise triangles split along its shorter diagonal.
+void append_clockwise_quad(Mesh& mesh, const std::array<std::uint32_t, 4>& q);
 /// Appends b to a (indices shifted).
 void append(Mesh& a, const Mesh& b);
 
