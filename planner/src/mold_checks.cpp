@@ -758,8 +758,9 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
   using core::fail;
   const std::array<const core::Mesh*, 6> parts{in.silicone[0], in.silicone[1], in.shell[0],
                                                in.shell[1],    in.metamold[0], in.metamold[1]};
-  const std::array<std::string, 6> names{"silicone_0", "silicone_1", "shell_0",
-                                         "shell_1",    "metamold_0", "metamold_1"};
+  // As the files are named (mold_design.hpp): piece, shell and metamold 1 and 2.
+  const std::array<std::string, 6> names{"silicone_1", "silicone_2", "shell_1",
+                                         "shell_2",    "metamold_1", "metamold_2"};
   if (!in.model || in.model->empty())
     return fail(ErrorCode::InvalidArgument, "mold checks: the model mesh is missing");
   for (std::size_t p = 0; p < parts.size(); ++p)
@@ -1144,15 +1145,15 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
         Mask reached(nx, ny, nz);
         flood_from(narrowed, reached, m[Model]);
         const Mask grown = morph(reached, six_neighbourhood(), false);
-        // The resin channels fill with resin too (their walls are left out of the measure).
-        resin_space = combine(interior, [&](std::size_t w) {
-          return (grown.words[w] & interior.words[w]) | resin_plug.words[w];
-        });
+        // Not the resin channels: their walls are left out of the measure, and the silicone's
+        // faces round a channel's mouth on ∂H would look like cavity far from M.
+        resin_space = combine(interior, [&](std::size_t w) { return grown.words[w] & interior.words[w]; });
       }
       std::vector<Vec3> cavity_samples;
+      std::vector<int> sample_piece;
+      std::vector<Vec3> sample_normal;
       std::size_t cavity_triangles = 0;
-      // The pieces' faces against each other (the parting surface, both pieces' faces within a
-      // half voxel) are not cavity, even where the probe beyond them reaches a slit.
+      // The pieces' faces against each other or inside each other are not cavity (below).
       TriangleTree piece_tree[2];
       for (int i = 0; i < 2; ++i)
         for (const auto& t : parts[std::size_t(i)]->triangles)
@@ -1167,7 +1168,6 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
           const Vec3 n = core::cross(b - a, c - a);
           const double len = core::norm(n);
           if (!(len > 0)) continue;
-          if (piece_tree[1 - i].distance((a + b + c) / 3.0) <= 0.5 * vb) continue;
           const Vec3 probe = frame.to_grid((a + b + c) / 3.0 + n * (1.5 * vg / len));
           const int pi = int(std::lround(probe.x)), pj = int(std::lround(probe.y)),
                     pk = int(std::lround(probe.z));
@@ -1175,9 +1175,39 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
           ++cavity_triangles;
           cavity_tree.add(a, b, c);
           for (int e = 0; e < 3; ++e)
-            if (!used[t[e]]) used[t[e]] = 1, cavity_samples.push_back(s.vertices[t[e]]);
-          sample_triangle(a, b, c, vb, [&](const Vec3& p) { cavity_samples.push_back(p); });
+            if (!used[t[e]])
+              used[t[e]] = 1, cavity_samples.push_back(s.vertices[t[e]]), sample_piece.push_back(i),
+              sample_normal.push_back(n / len);
+          sample_triangle(a, b, c, vb, [&](const Vec3& p) {
+            cavity_samples.push_back(p);
+            sample_piece.push_back(i);
+            sample_normal.push_back(n / len);
+          });
         }
+      }
+      // A sample is cavity where resin lies beyond it (its own probe) and it is not inside the
+      // other piece: a face across the crease where the parting surface meets M lies partly
+      // against or within the other piece, whose faces there bound the cavity instead.
+      {
+        std::vector<char> against(cavity_samples.size(), 0);
+        tbb::parallel_for(
+            tbb::blocked_range<std::size_t>(0, cavity_samples.size(), 1024), [&](const auto& r) {
+              for (std::size_t k = r.begin(); k != r.end(); ++k) {
+                const Vec3 probe = frame.to_grid(cavity_samples[k] + sample_normal[k] * (1.5 * vg));
+                const bool resin_beyond = resin_space.get_safe(
+                    int(std::lround(probe.x)), int(std::lround(probe.y)), int(std::lround(probe.z)));
+                const Vec3 g = frame.to_grid(cavity_samples[k]);
+                const bool in_other = m[Sil0 + 1 - sample_piece[k]].get_safe(
+                    int(std::lround(g.x)), int(std::lround(g.y)), int(std::lround(g.z)));
+                const bool near_other =
+                    piece_tree[1 - sample_piece[k]].distance(cavity_samples[k]) <= 0.5 * vb;
+                against[k] = !resin_beyond || (in_other && !near_other);
+              }
+            });
+        std::size_t kept = 0;
+        for (std::size_t k = 0; k < cavity_samples.size(); ++k)
+          if (!against[k]) cavity_samples[kept++] = cavity_samples[k];
+        cavity_samples.resize(kept);
       }
       std::vector<Vec3> model_samples(in.model->vertices);
       for (const auto& t : in.model->triangles)
@@ -1393,8 +1423,8 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
   for (int i = 0; i < 2; ++i) {
     const auto& c = out.containers[std::size_t(i)];
     if (!c.pass)
-      f.push_back("shell_" + std::to_string(i) + " ∪ metamold_" + std::to_string(i) + " encloses " +
-                  fmt_mm(c.cavity_mm3, 1) + " mm³ but silicone_" + std::to_string(i) + " is " +
+      f.push_back("shell_" + std::to_string(i + 1) + " ∪ metamold_" + std::to_string(i + 1) + " encloses " +
+                  fmt_mm(c.cavity_mm3, 1) + " mm³ but silicone_" + std::to_string(i + 1) + " is " +
                   fmt_mm(c.silicone_grid_mm3, 1) + " mm³ (" + fmt_mm(100 * c.volume_error_rel, 2) + " %; " +
                   fmt_mm(c.excess_mm3, 1) + " mm³ of cavity outside the piece, " + fmt_mm(c.missing_mm3, 1) +
                   " mm³ of the piece outside the cavity).");
@@ -1425,13 +1455,13 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
                   fmt_mm(w.thin_point.y, 2) + ", " + fmt_mm(w.thin_point.z, 2) + ") mm.");
   for (const auto& l : out.lift)
     if (!l.pass)
-      f.push_back("shell_" + std::to_string(l.shell) + " cannot lift off along " +
+      f.push_back("shell_" + std::to_string(l.shell + 1) + " cannot lift off along " +
                   (l.shell == 0 ? "+" : "−") + "lift_axis: " + fmt_mm(l.blocked_area_mm2, 2) +
                   " mm² of undercut, e.g. at (" + fmt_mm(l.blocked_point.x, 2) + ", " +
                   fmt_mm(l.blocked_point.y, 2) + ", " + fmt_mm(l.blocked_point.z, 2) + ") mm.");
   for (const auto& t : out.silicone_topology)
     if (!t.pass)
-      f.push_back("silicone_" + std::to_string(t.piece) + " has " + std::to_string(t.shells) +
+      f.push_back("silicone_" + std::to_string(t.piece + 1) + " has " + std::to_string(t.shells) +
                   " shell(s) of genus " + std::to_string(t.genus) + " but its channels declare " +
                   std::to_string(t.declared_through) + " through-tunnel(s) in one shell.");
   out.pass = f.empty();
@@ -1507,7 +1537,7 @@ nlohmann::json to_json(const MoldChecks& c) {
                           {"thin_point", vec_json(w.thin_point)},
                           {"pass", w.pass}});
   for (const auto& l : c.lift)
-    j["lift"].push_back({{"shell", l.shell},
+    j["lift"].push_back({{"shell", l.shell + 1},
                          {"blocked_voxels", l.blocked_voxels},
                          {"blocked_volume_mm3", l.blocked_volume_mm3},
                          {"blocked_lines", l.blocked_lines},
@@ -1515,13 +1545,13 @@ nlohmann::json to_json(const MoldChecks& c) {
                          {"blocked_point", vec_json(l.blocked_point)},
                          {"pass", l.pass}});
   for (const auto& t : c.silicone_topology)
-    j["silicone_topology"].push_back({{"piece", t.piece},
+    j["silicone_topology"].push_back({{"piece", t.piece + 1},
                                       {"shells", t.shells},
                                       {"genus", t.genus},
                                       {"declared_through", t.declared_through},
                                       {"pass", t.pass}});
   for (const auto& t : c.silicone_thickness)
-    j["silicone_thickness"].push_back({{"piece", t.piece},
+    j["silicone_thickness"].push_back({{"piece", t.piece + 1},
                                        {"min_thickness_mm", t.min_thickness_mm},
                                        {"min_at_least", t.min_at_least},
                                        {"min_point", vec_json(t.min_point)},

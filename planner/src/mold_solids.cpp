@@ -47,6 +47,7 @@ void describe(MoldSolidParams& p, core::FieldVisitor& v) {
   v.field("notch_width_mm", p.notch_width_mm, {.min = 1, .max = 30});
   v.field("notch_depth_mm", p.notch_depth_mm, {.min = 0.2, .max = 10});
   v.field("adaptivity", p.adaptivity, {.min = 0, .max = 1});
+  v.field("parting_overlap_voxels", p.parting_overlap_voxels, {.min = 0, .max = 2});
   v.field("min_crumb_mm3", p.min_crumb_mm3, {.min = 0, .max = 1e6});
 }
 
@@ -586,10 +587,12 @@ Grid::Ptr unite(const Grid& a, const Grid& b) { return openvdb::tools::csgUnionC
 // voxel partition miss each other by less than a voxel, a silicone bridge is left): a ball grown
 // in the piece's voxels thickest first (digital_topology.hpp) leaves out the thinnest cut of each
 // such handle; those cuts, widened to `radius_mm` on each side, come out of the piece and so
-// become part of its metamold's fins. Parts of the piece the ball cannot reach at all (a
-// detached lump) are counted, not cut. Returns null when there is nothing to cut.
+// become part of its metamold's fins. Parts of the piece the ball cannot reach at all (a lump
+// its voxels hold apart, joined to the rest below a voxel) come back in `lumps`, the lumps' voxels
+// grown by one (no other voxel of the piece is within one of them). Returns null when there is
+// nothing to cut.
 Grid::Ptr handle_cuts(const Grid& piece, double radius_mm, HandleCuts& stats,
-                      std::vector<std::pair<core::Vec3, double>>& slit_balls) {
+                      std::vector<std::pair<core::Vec3, double>>& slit_balls, Grid::Ptr& lumps) {
   const double voxel = piece.voxelSize().x();
   openvdb::CoordBBox box = piece.evalActiveVoxelBoundingBox();
   if (box.empty()) return nullptr;
@@ -644,6 +647,17 @@ Grid::Ptr handle_cuts(const Grid& piece, double radius_mm, HandleCuts& stats,
         const int c = id[solid.at(i, j, k)];
         if (c >= 0 && touches[c]) acc.setValueOn(box.min() + openvdb::Coord(i, j, k), true);
       }
+  openvdb::BoolGrid detached(false);
+  detached.setTransform(piece.transform().copy());
+  {
+    auto lump_acc = detached.getAccessor();
+    for (int k = 0; k < solid.n[2]; ++k)
+      for (int j = 0; j < solid.n[1]; ++j)
+        for (int i = 0; i < solid.n[0]; ++i) {
+          const int c = id[solid.at(i, j, k)];
+          if (c >= 0 && !touches[c]) lump_acc.setValueOn(box.min() + openvdb::Coord(i, j, k), true);
+        }
+  }
   for (int c = 0; c < count; ++c) {
     if (!touches[c]) {
       ++stats.detached;
@@ -654,6 +668,9 @@ Grid::Ptr handle_cuts(const Grid& piece, double radius_mm, HandleCuts& stats,
     stats.cut_voxels += size[c];
     stats.at.push_back(vdb::from_vdb(sum[c] / static_cast<double>(size[c])));
   }
+  lumps = stats.detached > 0
+              ? openvdb::tools::topologyToLevelSet(detached, static_cast<int>(vdb::kHalfBand), 0, 1, 0)
+              : nullptr;
   if (stats.cuts == 0) return nullptr;
   const int dilation = std::max(1, static_cast<int>(std::lround(radius_mm / voxel)));
   for (auto it = cuts.cbeginValueOn(); it; ++it)
@@ -828,7 +845,14 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       return g;
     };
     const auto field_index = vdb::index_box(hull_box, *xform, 3);
-    auto side1 = vdb::sample([&](const Vec3d& x) { return static_cast<float>(-side_of(x)); }, field_index, xform, 2.5);
+    // The pieces overlap by `overlap` on each side of the parting surface: meshing rounds each
+    // piece's edge along the parting line, and the other piece covers M there, so the cavity
+    // keeps no groove at the parting line; pressed together in the shell, the overlap seals it.
+    const double overlap = params.parting_overlap_voxels * voxel;
+    auto side1_lo = vdb::sample([&](const Vec3d& x) { return static_cast<float>(-side_of(x) - overlap); },
+                                field_index, xform, 2.5);
+    auto side1_hi = vdb::sample([&](const Vec3d& x) { return static_cast<float>(-side_of(x) + overlap); },
+                                field_index, xform, 2.5);
     timer.lap("partition");
     if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
@@ -899,31 +923,44 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     progress.update("mold solids: silicone pieces", 0.3);
     auto silicone_space = subtract(*hull_ls, *model_ls);
     Grid::Ptr piece[2];
-    piece[0] = subtract(*intersect(*silicone_space, *side1), *fins);
-    piece[1] = subtract(*subtract(*silicone_space, *side1), *fins);
+    piece[0] = subtract(*intersect(*silicone_space, *side1_lo), *fins);
+    piece[1] = subtract(*subtract(*silicone_space, *side1_hi), *fins);
     // A lump of a piece cut off by its fins and the partition (a wedge between a fin and the
-    // parting surface) joins the other piece, which it touches across the parting surface;
-    // dropped, it would leave a void beside the slit.
-    for (int k = 0; k < 2; ++k) {
-      std::vector<Grid::Ptr> segments;
-      openvdb::tools::segmentSDF(*piece[k], segments);
-      if (segments.size() < 2) continue;
-      for (std::size_t i = 1; i < segments.size(); ++i) piece[1 - k] = unite(*piece[1 - k], *segments[i]);
-      out.handle_cuts[k].moved_lumps += static_cast<int>(segments.size() - 1);
-      piece[k] = segments[0];
-    }
+    // parting surface), or by the handle cuts below, joins the other piece, which it touches
+    // across the parting surface; dropped, it would leave a void beside the slit.
+    auto give_lumps_away = [&] {
+      for (int k = 0; k < 2; ++k) {
+        std::vector<Grid::Ptr> segments;
+        openvdb::tools::segmentSDF(*piece[k], segments);
+        if (segments.size() < 2) continue;
+        for (std::size_t i = 1; i < segments.size(); ++i) piece[1 - k] = unite(*piece[1 - k], *segments[i]);
+        out.handle_cuts[k].moved_lumps += static_cast<int>(segments.size() - 1);
+        piece[k] = segments[0];
+      }
+    };
+    give_lumps_away();
     timer.lap("pieces");
     {
-      Grid::Ptr cuts[2];
+      Grid::Ptr cuts[2], lumps[2];
       std::vector<std::pair<core::Vec3, double>> cut_balls[2];
       auto open_piece = [&](int k) {
-        cuts[k] = handle_cuts(*piece[k], 0.5 * params.fin_mm, out.handle_cuts[k], cut_balls[k]);
+        cuts[k] = handle_cuts(*piece[k], 0.5 * params.fin_mm, out.handle_cuts[k], cut_balls[k], lumps[k]);
       };
       tbb::parallel_invoke([&] { open_piece(0); }, [&] { open_piece(1); });
+      // A lump the ball could not reach lies against the other piece across the parting
+      // surface (the fins cut it off its own): it joins that piece, as the lumps above.
+      Grid::Ptr given[2];
+      for (int k = 0; k < 2; ++k)
+        if (lumps[k]) {
+          given[k] = intersect(*piece[k], *lumps[k]);
+          piece[k] = subtract(*piece[k], *lumps[k]);
+        }
       for (int k = 0; k < 2; ++k) {
+        if (given[k]) piece[1 - k] = unite(*piece[1 - k], *given[k]);
         if (cuts[k]) piece[k] = subtract(*piece[k], *cuts[k]);
         out.slit_balls.insert(out.slit_balls.end(), cut_balls[k].begin(), cut_balls[k].end());
       }
+      give_lumps_away();
     }
     timer.lap("handle cuts");
 
@@ -1301,6 +1338,13 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       metamold_grid[k] = unite(*metamold_grid[k], *intersect(*resin_grid, *plug_zone));
       shell_grid[k] = subtract(*intersect(*shell_all, k == 0 ? *half0 : *half1), *sil_channels);
     }
+    const vdb::Probe fin_probe(*fins);
+    std::vector<std::pair<Vec3d, double>> balls;
+    for (const auto& [c, r] : out.slit_balls) balls.emplace_back(vdb::to_vdb(c), r);
+    const SphereSet slit_set(std::move(balls));
+    auto near_slit = [&](const Vec3d& x) {
+      return fin_probe(x) < 2 * voxel || (!slit_set.empty() && slit_set(x, far) < 2 * voxel);
+    };
     const char* names[3] = {"shell", "metamold", "silicone"};
     std::array<MoldPart, 2>* parts[3] = {&out.shell, &out.metamold, &out.silicone};
     Grid::Ptr* grids[3] = {shell_grid, metamold_grid, silicone_grid};
@@ -1311,32 +1355,19 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         part.mesh = mesh_part(*grids[kind][k], params, voxel, &part.crumbs_dropped);
         if (part.mesh.empty())
           return core::fail(core::ErrorCode::Internal, fmt::format("{} came out empty", part.name));
-        // Silicone pieces are untangled after the snap below.
-        core::Result<std::size_t> left = kind == 2 ? core::Result<std::size_t>(0) : vdb::untangle(part.mesh, 6);
-        if (!left) return tl::unexpected(left.error());
         if (kind == 2) {
-          // Meshing rounds the edge where the parting surface meets M on both pieces, which
-          // would leave a groove on the cast: vertices near M go onto M, in a band of three
-          // voxels along the parting line (where the parting surface meets M at a slant the
-          // wedge is rounded off over that much) and of one voxel elsewhere. Where the wide
-          // band folds the surface beyond what untangling mends, the narrow band alone.
-          for (const double wide : {3.0, 1.0}) {
-            core::Mesh snapped = part.mesh;
-            for (auto& v : snapped.vertices) {
-              const Vec3d q = vdb::to_vdb(v);
-              const float d = model_probe(q);
-              const double reach = std::abs(side_of(q)) < 3 * voxel ? wide * voxel : voxel;
-              if (std::abs(d) < std::min(reach, 0.999 * band)) v = vdb::from_vdb(q - model_probe.normal(q) * d);
-            }
-            auto still = vdb::untangle(snapped, 6);
-            if (!still) return tl::unexpected(still.error());
-            if (*still == 0 || wide == 1.0) {
-              part.mesh = std::move(snapped);
-              left = still;
-              break;
-            }
+          // Meshing rounds the edges where a piece meets M by up to a voxel: vertices within a
+          // voxel of M go onto M. Not at a slit, whose two walls would fold onto M over each
+          // other (the other piece covers M where the parting surface meets it: above).
+          for (auto& v : part.mesh.vertices) {
+            const Vec3d q = vdb::to_vdb(v);
+            const float d = model_probe(q);
+            if (std::abs(d) < std::min(voxel, 0.999 * band) && !near_slit(q))
+              v = vdb::from_vdb(q - model_probe.normal(q) * d);
           }
         }
+        const auto left = vdb::untangle(part.mesh, 6);
+        if (!left) return tl::unexpected(left.error());
         if (*left > 0)
           out.warnings.push_back(fmt::format("{} keeps {} self-intersecting face pairs after untangling", part.name, *left));
         part.volume_mm3 = core::signed_volume(part.mesh);

@@ -160,10 +160,10 @@ Mesh to_mesh(const Grid::Ptr& g) {
 
 struct Defects {
   bool shell_hole = false;     ///< an undeclared hole through shell_0's top wall
-  bool silicone_hole = false;  ///< a hole from the cavity through silicone_0 under shell_0's funnel
-  bool missing_vent = false;   ///< the resin vent is declared but not cut from silicone_0
-  bool hook = false;           ///< shell_0 grips under silicone_0
-  bool tunnel = false;         ///< an undeclared tunnel through silicone_0
+  bool silicone_hole = false;  ///< a hole from the cavity through silicone_1 under shell_1's funnel
+  bool missing_vent = false;   ///< the resin vent is declared but not cut from silicone_1
+  bool hook = false;           ///< shell_1 grips under silicone_1
+  bool tunnel = false;         ///< an undeclared tunnel through silicone_1
   bool thin_plate = false;     ///< a 0.5 mm plate on shell_0
   bool cavity_offset = false;  ///< the cavity is a sphere 0.8 mm larger than M
 };
@@ -381,7 +381,7 @@ TEST_CASE("a correct synthetic mold passes every mold check", "[planner][checks]
     // The rasterised volume agrees with the mesh volume (to ½ voxel × the area of flat faces).
     CHECK(p.grid_volume_mm3 == Approx(p.volume_mm3).epsilon(0.05));
   }
-  // silicone_0: sprue and vent make two tunnels; silicone_1 none.
+  // silicone_1: sprue and vent make two tunnels; silicone_2 none.
   CHECK(c.parts[0].genus == 2);
   CHECK(c.parts[1].genus == 0);
   // b: within 1 %, and close to the analytic volume of half of H ∖ M minus holes (order 10⁴ mm³).
@@ -434,7 +434,7 @@ TEST_CASE("a shell with a hole fails the container check only", "[planner][check
   CHECK_FALSE(c.containers[0].pass);
   CHECK(c.containers[0].cavity_mm3 < 0.5 * c.containers[0].silicone_mm3);
   CHECK(c.containers[1].pass);
-  CHECK(c.leak.pass);  // the hole ends on silicone_0 in the assembled mold
+  CHECK(c.leak.pass);  // the hole ends on silicone_1 in the assembled mold
   CHECK(c.cavity.pass);
 }
 

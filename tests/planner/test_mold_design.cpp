@@ -54,8 +54,8 @@ std::string failures(const MoldDesign& d) {
   return all;
 }
 
-// Every check of issue 9 item 4 (cavity fidelity at the parting line is still open on the torus,
-// and more is on the knots and scans: the cases that use this are [!mayfail] until it holds).
+// Every check of issue 9 item 4 (the linked tori, the scans and the scaled knots are [!mayfail]
+// until it holds on them).
 void check_all(const Planned& p) {
   INFO("failures: " << failures(p.design));
   CHECK(p.design.checks.pass);
@@ -140,9 +140,22 @@ TEST_CASE("the torus mold has valid parts and closed containers and liftable she
   std::filesystem::remove_all(dir);
 }
 
-TEST_CASE("the torus mold passes every check of issue 9", "[planner][mold][!mayfail]") {
+TEST_CASE("the torus mold passes every check of issue 9", "[planner][mold]") {
   const auto model = testing::load_model("procedural/torus.stl");
   check_all(plan_both(model, "torus", mold_params()));
+}
+
+TEST_CASE("without the pieces' overlap the cavity check finds the groove along the parting line",
+          "[planner][mold]") {
+  const auto model = testing::load_model("procedural/torus.stl");
+  auto params = mold_params();
+  params.solids.parting_overlap_voxels = 0;
+  const auto p = plan_both(model, "torus", params);
+  const auto& c = p.design.checks.cavity;
+  CHECK_FALSE(c.pass);
+  CHECK(c.max_mm > p.design.solids.voxel_mm);
+  // The groove is at the parting line, on M: a ridge of resin, not a stray void.
+  CHECK(c.max_mm < 3 * p.design.solids.voxel_mm);
 }
 
 TEST_CASE("a mold that does not fit the printer is reported with the options", "[planner][mold]") {
@@ -179,14 +192,18 @@ TEST_CASE("quantities follow the material's density and mix ratio", "[planner][m
   CHECK(q.mix_g == Approx(121));
 }
 
-TEST_CASE("the molds of the knot and the linked tori pass every check", "[planner][mold][slow][!mayfail]") {
-  for (const char* name : {"procedural/trefoil_knot_tube.stl", "procedural/linked_tori_hopf.stl"}) {
-    INFO(name);
-    const auto model = testing::load_model(name);
-    const auto p = plan_both(model, name, mold_params());
-    check_design(p, model);
-    check_all(p);
-  }
+TEST_CASE("the trefoil knot's mold passes every check", "[planner][mold][slow]") {
+  const auto model = testing::load_model("procedural/trefoil_knot_tube.stl");
+  const auto p = plan_both(model, "trefoil", mold_params());
+  check_design(p, model);
+  check_all(p);
+}
+
+TEST_CASE("the linked tori's mold passes every check", "[planner][mold][slow][!mayfail]") {
+  const auto model = testing::load_model("procedural/linked_tori_hopf.stl");
+  const auto p = plan_both(model, "hopf", mold_params());
+  check_design(p, model);
+  check_all(p);
 }
 
 TEST_CASE("the molds of real scans pass every check", "[planner][mold][slow][!mayfail]") {

@@ -23,21 +23,22 @@
 //     differs from a mesh volume by up to ½ voxel × the area of flat faces), and differ from the
 //     piece's voxels by less than that fraction of its volume further than one voxel from its
 //     surface;
-//  c. the composite mold (shell_0 ∪ shell_1 ∪ silicone_0 ∪ silicone_1) with every resin channel
+//  c. the composite mold (shell_1 ∪ shell_2 ∪ silicone_1 ∪ silicone_2) with every resin channel
 //     plugged leaks nowhere: a flood fill from outside reaches no voxel inside M; and each
 //     resin channel really connects: inside its capsule, with only its own plug removed, free
 //     voxels join the model's interior to the outside;
 //  d. cavity fidelity: two-sided Hausdorff distance between M and the cavity surface, the
-//     silicone triangles that face the space the resin fills (a probe 1.5 voxels out along the
-//     normal lands there) and do not lie against the other piece (within ½ builder voxel of its
-//     surface). The resin space is M's voxels, the resin channels' plugs, and the free voxels a
-//     flood from M reaches without passing a slit (half the fin plus a voxel from a fin triangle,
-//     a voxel beyond a slit ball) or a hairline gap between the pieces (passages of two voxels or
-//     less between them are closed), grown back by a voxel. Sampled at vertices and at least one
-//     point per builder voxel² of every triangle, exact point–mesh distances (CGAL AABB trees);
-//     points within 2.5 voxels of a resin channel's capsule (its plug's margin and the probe),
-//     within fin_mm/2 + 2 voxels of a fin triangle or 2 voxels of a slit ball (a slit's edge,
-//     where meshing rounds its crease with the parting surface) are left out;
+//     points of the silicone triangles that face the space the resin fills (a probe 1.5 voxels
+//     out along the normal, from the triangle's centre and from the point, lands there) and do
+//     not lie against the other piece (within ½ builder voxel of its surface with no resin
+//     beyond) or inside it (the pieces overlap at the parting surface). The resin space is M's
+//     voxels and the free voxels a flood from M reaches without passing a slit (half the fin plus
+//     a voxel from a fin triangle, a voxel beyond a slit ball) or a hairline gap between the
+//     pieces (passages of two voxels or less between them are closed), grown back by a voxel.
+//     Sampled at vertices and at least one point per builder voxel² of every triangle, exact
+//     point–mesh distances (CGAL AABB trees); points within 2.5 voxels of a resin channel's capsule (its
+//     plug's margin and the probe), within fin_mm/2 + 2 voxels of a fin triangle or 2 voxels of a slit ball
+//     (a slit's edge, where meshing rounds its crease with the parting surface) are left out;
 //  e. printed walls: per shell and metamold, morphological opening by a ball of radius
 //     nozzle_mm (core = voxels whose nozzle_mm-ball holds only part voxels; kept = voxels within
 //     nozzle_mm + ½ voxel of the core). `opening_loss_mm3` is the volume not kept (it includes
@@ -126,7 +127,7 @@ struct MoldCheckInput {
 
 /// Check a: one part's mesh.
 struct PartCheck {
-  std::string name;  ///< silicone_0, silicone_1, shell_0, shell_1, metamold_0, metamold_1
+  std::string name;  ///< silicone_1, silicone_2, shell_1, shell_2, metamold_1, metamold_2
   std::size_t triangles = 0;
   bool closed = false;
   bool manifold = false;
@@ -229,7 +230,7 @@ struct MoldChecks {
   double voxel_mm = 0;       ///< the builder's voxel (tolerances)
   double grid_voxel_mm = 0;  ///< the check grid's voxel
   std::array<int, 3> grid_size{0, 0, 0};
-  std::vector<PartCheck> parts;  ///< silicone_0, silicone_1, shell_0, shell_1, metamold_0, metamold_1
+  std::vector<PartCheck> parts;  ///< silicone_1, silicone_2, shell_1, shell_2, metamold_1, metamold_2
   std::array<ContainerCheck, 2> containers;
   LeakCheck leak;
   CavityFidelity cavity;

@@ -122,6 +122,11 @@ struct MoldSolidParams {
   /// Meshing adaptivity of OpenVDB's volumeToMesh (0 = one quad per voxel face; higher merges
   /// flat regions into larger polygons). Range [0, 1], default 0.05.
   double adaptivity = 0.05;
+  /// The silicone pieces overlap by this on each side of the parting surface, in voxels: each
+  /// piece's meshed edge along the parting line is rounded, and the other piece covers M there
+  /// (no groove in the cavity); pressed together in the shell the overlap seals the parting
+  /// surface. Range [0, 2], default 0.5.
+  double parting_overlap_voxels = 0.5;
   /// Closed shells of a part under this volume are dropped (voxel crumbs), mm³. Range [0, 1e6],
   /// default 0.5.
   double min_crumb_mm3 = 0.5;
@@ -160,12 +165,12 @@ struct PourPlan {
 
 /// The handles of a silicone piece that its voxels had beyond the cut layout (where fins and
 /// partition miss each other by less than a voxel), opened by extra slits, and the lumps of it
-/// that no slit-free path reaches (left in place and reported: they are a defect of the layout).
+/// that no slit-free path reaches (given to the other piece, which they lie against).
 struct HandleCuts {
   int cuts = 0;                ///< slits added
   std::size_t cut_voxels = 0;  ///< their area in voxel faces, before widening to the fin
   std::vector<core::Vec3> at;  ///< the centre of each slit, mm
-  int detached = 0;            ///< lumps not connected to the piece
+  int detached = 0;            ///< lumps its voxels hold apart from the piece, given to the other
   double detached_mm3 = 0;
   /// Lumps the fins and the partition cut off the piece, given to the other piece they touch.
   int moved_lumps = 0;
