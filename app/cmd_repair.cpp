@@ -1,9 +1,13 @@
 // moldcell repair IN OUT: repair a mesh into a closed, manifold, outward, self-intersection-free solid.
 
+#include <algorithm>
+#include <cctype>
+#include <filesystem>
 #include <iostream>
 
 #include <fmt/format.h>
 
+#include <moldcell/core/atomic_file.hpp>
 #include <moldcell/core/mesh_io.hpp>
 #include <moldcell/core/repair.hpp>
 
@@ -19,7 +23,21 @@ struct RepairOptions {
   bool json = false;
 };
 
+// A figure that was never computed (negative) is null, not 0.
+nlohmann::json measured(double mm) { return mm >= 0 ? nlohmann::json(mm) : nlohmann::json(nullptr); }
+
 int run_repair(const RepairOptions& opt) {
+  // Everything that can be checked before any work. OUT may be IN: the input is read whole first
+  // and the output replaces it atomically.
+  if (auto c = core::check_input_file(opt.input); !c) return report(c.error());
+  if (auto c = core::check_output_path(opt.output); !c) return report(c.error());
+  {
+    std::string ext = std::filesystem::path(opt.output).extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return std::tolower(ch); });
+    if (ext != ".stl" && ext != ".obj" && ext != ".ply")
+      return report({core::ErrorCode::InvalidArgument,
+                     opt.output + ": unknown output format; use a .stl, .obj or .ply file name"});
+  }
   core::RepairParams params;
   if (!opt.config.empty()) {
     auto p = core::load_config<core::RepairParams>(opt.config);
@@ -41,6 +59,9 @@ int run_repair(const RepairOptions& opt) {
                      {"voxel_remeshed", r->voxel_remeshed},
                      {"voxel_size_mm", r->voxel_size_mm},
                      {"voxel_volume_mm3", r->voxel_volume_mm3},
+                     {"local_faces_cut", r->local_faces_cut},
+                     {"hausdorff_max_mm", measured(r->hausdorff_max_mm)},
+                     {"hausdorff_rms_mm", measured(r->hausdorff_rms_mm)},
                      {"before", core::to_json(r->before)},
                      {"after", core::to_json(r->after)},
                      {"config", core::to_json(params)}};
@@ -54,6 +75,9 @@ int run_repair(const RepairOptions& opt) {
                            r->before.reason);
   std::cout << fmt::format("  after:  {} triangles, volume {:.1f} mm³, {}\n", r->after.triangles, r->after.volume_mm3,
                            core::to_string(r->after.verdict));
+  if (r->hausdorff_max_mm >= 0)
+    std::cout << fmt::format("  change: within {:.3f} mm of the input (two-sided Hausdorff), RMS {:.3f} mm\n",
+                             r->hausdorff_max_mm, r->hausdorff_rms_mm);
   return Ok;
 }
 

@@ -1,16 +1,24 @@
-// Exact self-intersection test of a triangle soup (CGAL box intersection + exact predicates).
+// Exact geometric queries of a triangle soup (CGAL, exact predicates): the self-intersection test
+// (box intersection) and which shell lies inside which (AABB tree ray casting).
 // Faces that share vertices are tested as Polygon_mesh_processing does: sharing an edge they
 // intersect only when coplanar and overlapping; sharing a vertex, only when an opposite edge
 // of one pierces the other. Degenerate faces are skipped (validation reports them).
 
 #include <moldcell/core/validate.hpp>
 
+#include <algorithm>
 #include <atomic>
+#include <limits>
 
+#include <CGAL/AABB_traits.h>
+#include <CGAL/AABB_tree.h>
+#include <CGAL/AABB_triangle_primitive.h>
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
 #include <CGAL/box_intersection_d.h>
 #include <CGAL/intersections.h>
 #include <tbb/parallel_for.h>
+
+#include "topology.hpp"
 
 namespace moldcell::core {
 namespace {
@@ -113,5 +121,106 @@ Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress)
   if (!pairs) return tl::unexpected(pairs.error());
   return static_cast<long long>(pairs->size());
 }
+
+namespace detail {
+
+Result<ShellNesting> shell_nesting(const Mesh& mesh,
+                                   const std::vector<std::vector<std::uint32_t>>& shell_faces,
+                                   const std::vector<double>& abs_volume, const std::vector<bool>& closed,
+                                   Progress* progress) {
+  using Triangles = std::vector<Triangle3>;
+  using Primitive = CGAL::AABB_triangle_primitive<K, Triangles::const_iterator>;
+  using Tree = CGAL::AABB_tree<CGAL::AABB_traits<K, Primitive>>;
+  const std::size_t n = shell_faces.size();
+  ShellNesting out;
+  out.enclosed_by.assign(n, -1);
+  out.checked.assign(n, true);
+  if (n < 2) return out;
+  auto P = [&](std::uint32_t v) { return Point(mesh.vertices[v].x, mesh.vertices[v].y, mesh.vertices[v].z); };
+  // Only closed shells can contain anything; the smallest shell contains nothing.
+  const double smallest = *std::min_element(abs_volume.begin(), abs_volume.end());
+  const double largest = *std::max_element(abs_volume.begin(), abs_volume.end());
+  Triangles triangles;
+  std::vector<std::uint32_t> triangle_shell;
+  for (std::size_t s = 0; s < n; ++s) {
+    if (!closed[s] || !(abs_volume[s] > smallest)) continue;
+    for (auto f : shell_faces[s]) {
+      const auto& t = mesh.triangles[f];
+      const Triangle3 tri(P(t[0]), P(t[1]), P(t[2]));
+      if (tri.is_degenerate()) continue;
+      triangles.push_back(tri);
+      triangle_shell.push_back(static_cast<std::uint32_t>(s));
+    }
+  }
+  if (triangles.empty()) return out;
+  try {
+    Tree tree(triangles.cbegin(), triangles.cend());
+    tree.build();
+    // Generic directions, tried in turn when a ray is degenerate.
+    static const Vec3 directions[] = {{0.5773502691896258, 0.5784842691896258, 0.5750052691896258},
+                                      {-0.3124, 0.8121, 0.4927},
+                                      {0.7071, -0.1231, -0.6963},
+                                      {-0.5311, -0.6402, 0.5551},
+                                      {0.1093, 0.2291, -0.9672},
+                                      {0.9013, 0.3311, 0.2797}};
+    std::vector<Tree::Primitive_id> hits;
+    std::vector<std::uint32_t> crossings(n, 0);
+    std::vector<std::uint32_t> touched;
+    for (std::size_t i = 0; i < n; ++i) {
+      if ((i & 255) == 0 && progress) {
+        if (progress->cancelled()) return fail(ErrorCode::Cancelled, "validation cancelled");
+        progress->update("validating", 0.3 + 0.2 * static_cast<double>(i) / static_cast<double>(n));
+      }
+      // Only a shell smaller than some closed shell can be inside one.
+      if (!(abs_volume[i] < largest)) continue;
+      bool decided = false;
+      const std::size_t probes = std::min<std::size_t>(shell_faces[i].size(), 3);
+      for (std::size_t k = 0; k < probes && !decided; ++k) {
+        const auto& t = mesh.triangles[shell_faces[i][k * shell_faces[i].size() / probes]];
+        const Point p = CGAL::centroid(P(t[0]), P(t[1]), P(t[2]));
+        for (const auto& d : directions) {
+          const Point q = p + K::Vector_3(d.x, d.y, d.z);
+          hits.clear();
+          tree.all_intersected_primitives(K::Ray_3(p, q), std::back_inserter(hits));
+          bool degenerate = false;
+          for (auto id : hits) {
+            const std::uint32_t s = triangle_shell[static_cast<std::size_t>(id - triangles.cbegin())];
+            if (s == i) continue;
+            const Triangle3& tri = *id;
+            // A proper crossing: the ray's line passes strictly inside the triangle and does not
+            // start in its plane.
+            const auto o0 = CGAL::orientation(p, q, tri[0], tri[1]);
+            const auto o1 = CGAL::orientation(p, q, tri[1], tri[2]);
+            const auto o2 = CGAL::orientation(p, q, tri[2], tri[0]);
+            if (o0 == CGAL::COPLANAR || o0 != o1 || o1 != o2 ||
+                CGAL::orientation(tri[0], tri[1], tri[2], p) == CGAL::COPLANAR) {
+              degenerate = true;
+              break;
+            }
+            if (crossings[s]++ == 0) touched.push_back(s);
+          }
+          if (!degenerate) {
+            double best = std::numeric_limits<double>::infinity();
+            for (auto s : touched)
+              if (crossings[s] % 2 == 1 && abs_volume[s] > abs_volume[i] && abs_volume[s] < best) {
+                best = abs_volume[s];
+                out.enclosed_by[i] = static_cast<int>(s);
+              }
+            decided = true;
+          }
+          for (auto s : touched) crossings[s] = 0;
+          touched.clear();
+          if (decided) break;
+        }
+      }
+      out.checked[i] = decided;
+    }
+  } catch (const std::exception& e) {
+    return fail(ErrorCode::Internal, std::string("shell nesting test failed: ") + e.what());
+  }
+  return out;
+}
+
+}  // namespace detail
 
 }  // namespace moldcell::core

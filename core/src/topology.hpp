@@ -2,9 +2,13 @@
 // Edge tables and connectivity of a triangle soup, shared by validation and repair (private to core).
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
+#include <moldcell/core/error.hpp>
 #include <moldcell/core/mesh.hpp>
+#include <moldcell/core/progress.hpp>
+#include <moldcell/core/validate.hpp>
 
 namespace moldcell::core::detail {
 
@@ -38,8 +42,34 @@ std::vector<std::uint32_t> face_components(std::size_t face_count, const EdgeTab
 
 /// Area (mm²) of the patch hole filling would span across a closed boundary loop: CGAL's
 /// minimal triangulation of the polyline, as repair fills it (implemented in repair.cpp, so
-/// validation and repair judge a hole by the same number).
+/// validation and repair judge a hole by the same number; see HoleReport::patch_area_mm2).
 double hole_patch_area(const std::vector<Vec3>& loop);
+
+/// What is wrong with a mesh, most serious first, one phrase each ("3 holes (40 boundary edges)",
+/// "20 self-intersecting face pairs"): MeshReport::problems joins them.
+std::vector<std::string> problem_list(const MeshReport& r);
+
+/// The sentence for holes too large to fill ("open surface, not a solid: ..."), naming the worst
+/// hole's edges and patch area (holes ordered as MeshReport::holes; `loops` boundary loops in all);
+/// empty when every hole is fillable. Validation's verdict and repair's refusal both use it.
+std::string hole_problem(const std::vector<HoleReport>& holes, std::size_t loops, int max_hole_edges,
+                         double max_hole_area_rel);
+
+/// Which closed shell contains which, for any number of shells: one CGAL AABB tree over the faces
+/// of the closed shells, one ray per shell from a point on it, the crossings counted per shell
+/// (odd: inside). A ray that grazes an edge or runs in a face's plane (exact predicates) is cast
+/// again in another direction, then from another face. Implemented in self_intersections.cpp.
+struct ShellNesting {
+  /// Per shell: the smallest closed shell of larger |volume| containing it, or −1.
+  std::vector<int> enclosed_by;
+  std::vector<bool> checked;  ///< per shell: false when every ray tried was degenerate
+};
+/// `shell_faces[s]` lists the faces of shell s; `abs_volume[s]` and `closed[s]` describe it.
+/// Errors: Internal (CGAL), Cancelled.
+Result<ShellNesting> shell_nesting(const Mesh& mesh,
+                                   const std::vector<std::vector<std::uint32_t>>& shell_faces,
+                                   const std::vector<double>& abs_volume, const std::vector<bool>& closed,
+                                   Progress* progress);
 
 /// Union–find with path halving.
 class DisjointSets {

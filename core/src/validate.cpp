@@ -31,30 +31,19 @@ std::string_view to_string(Verdict v) {
 
 namespace {
 
-// Parity of crossings of a ray from p along a fixed, generic direction with the triangles of
-// one shell: odd means inside. The direction is irrational-ish to avoid hitting edges.
-bool point_inside_shell(const Mesh& mesh, const std::vector<std::uint32_t>& faces, const Vec3& p) {
-  const Vec3 dir = normalized(Vec3{0.5773502691896258, 0.5773502691896258 + 1.234e-3, 0.5773502691896258 - 2.345e-3});
-  int crossings = 0;
-  for (auto f : faces) {
-    const auto& t = mesh.triangles[f];
-    const Vec3 a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
-    // Möller–Trumbore.
-    const Vec3 e1 = b - a, e2 = c - a;
-    const Vec3 h = cross(dir, e2);
-    const double det = dot(e1, h);
-    if (std::abs(det) < 1e-300) continue;
-    const double inv = 1.0 / det;
-    const Vec3 s = p - a;
-    const double u = dot(s, h) * inv;
-    if (u < 0 || u > 1) continue;
-    const Vec3 q = cross(s, e1);
-    const double v = dot(dir, q) * inv;
-    if (v < 0 || u + v > 1) continue;
-    if (dot(e2, q) * inv > 0) ++crossings;
+// Reports a sub-step as the part [lo, hi] of the one "validating" bar, so that it is drawn once.
+class SubProgress final : public Progress {
+ public:
+  SubProgress(Progress* outer, double lo, double hi) : outer_(outer), lo_(lo), hi_(hi) {}
+  void update(std::string_view, double fraction) override {
+    if (outer_) outer_->update("validating", lo_ + (hi_ - lo_) * std::clamp(fraction, 0.0, 1.0));
   }
-  return crossings % 2 == 1;
-}
+  bool cancelled() const override { return outer_ && outer_->cancelled(); }
+
+ private:
+  Progress* outer_;
+  double lo_, hi_;
+};
 
 }  // namespace
 
@@ -109,23 +98,36 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
   }
   const auto loops = detail::boundary_loops(*hole_edges);
   r.boundary_loops = loops.size();
+  const double area = surface_area(mesh);
   for (const auto& loop : loops) {
-    double perimeter = 0;
-    for (std::size_t i = 0; i < loop.size(); ++i)
-      perimeter += norm(hole_mesh->vertices[loop[(i + 1) % loop.size()]] - hole_mesh->vertices[loop[i]]);
-    r.largest_hole_edges = std::max(r.largest_hole_edges, loop.size());
-    r.largest_hole_perimeter_mm = std::max(r.largest_hole_perimeter_mm, perimeter);
-    // Loops repair would refuse for their length alone need no patch.
-    if (loop.size() > static_cast<std::size_t>(params.max_hole_edges)) continue;
+    HoleReport h;
+    h.edges = loop.size();
     std::vector<Vec3> points;
-    for (auto v : loop) points.push_back(hole_mesh->vertices[v]);
-    r.largest_hole_area_mm2 = std::max(r.largest_hole_area_mm2, detail::hole_patch_area(points));
+    points.reserve(loop.size());
+    for (std::size_t i = 0; i < loop.size(); ++i) {
+      points.push_back(hole_mesh->vertices[loop[i]]);
+      h.perimeter_mm += norm(hole_mesh->vertices[loop[(i + 1) % loop.size()]] - hole_mesh->vertices[loop[i]]);
+    }
+    h.patch_area_mm2 = detail::hole_patch_area(points);
+    h.patch_area_rel = h.patch_area_mm2 / std::max(area, 1e-300);
+    h.fillable = h.edges <= static_cast<std::size_t>(params.max_hole_edges) &&
+                 h.patch_area_rel <= params.max_hole_area_rel;
+    r.unfillable_holes += !h.fillable;
+    r.holes.push_back(h);
+  }
+  std::stable_sort(r.holes.begin(), r.holes.end(), [](const HoleReport& a, const HoleReport& b) {
+    return a.fillable != b.fillable ? !a.fillable : a.patch_area_mm2 > b.patch_area_mm2;
+  });
+  if (!r.holes.empty()) {
+    r.largest_hole_edges = r.holes.front().edges;
+    r.largest_hole_perimeter_mm = r.holes.front().perimeter_mm;
+    r.largest_hole_area_mm2 = r.holes.front().patch_area_mm2;
   }
 
   r.closed = r.boundary_edges == 0 && r.nonmanifold_edges == 0 && r.degenerate_repeated == 0;
   r.manifold = r.nonmanifold_edges == 0 && r.nonmanifold_vertices == 0;
   r.oriented = r.inconsistent_edges == 0 && r.nonmanifold_edges == 0;
-  r.area_mm2 = surface_area(mesh);
+  r.area_mm2 = area;
   r.volume_mm3 = signed_volume(mesh);
   r.outward = r.oriented && r.volume_mm3 > 0;
   if (progress && progress->cancelled()) return fail(ErrorCode::Cancelled, "validation cancelled");
@@ -148,12 +150,26 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
       shell_faces[s].push_back(static_cast<std::uint32_t>(f));
     }
   }
+  // Each shell on its own vertices (a scratch map, so that 10,000 shells do not copy the vertex
+  // array 10,000 times).
+  std::vector<std::uint32_t> local(mesh.vertices.size(), MeshReport::no_shell);
   for (const auto& faces : shell_faces) {
     ShellReport s;
     Mesh part;
-    part.vertices = mesh.vertices;
-    for (auto f : faces) part.triangles.push_back(mesh.triangles[f]);
-    compact_vertices(part);
+    part.triangles.reserve(faces.size());
+    for (auto f : faces) {
+      Triangle t = mesh.triangles[f];
+      for (auto& v : t) {
+        if (local[v] == MeshReport::no_shell) {
+          local[v] = static_cast<std::uint32_t>(part.vertices.size());
+          part.vertices.push_back(mesh.vertices[v]);
+        }
+        v = local[v];
+      }
+      part.triangles.push_back(t);
+    }
+    for (auto f : faces)
+      for (auto v : mesh.triangles[f]) local[v] = MeshReport::no_shell;
     s.triangles = faces.size();
     s.vertices = part.vertices.size();
     const detail::EdgeTable pe = detail::build_edge_table(part, std::vector<bool>(part.triangles.size()));
@@ -176,20 +192,20 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
     r.shells.push_back(s);
   }
 
-  // Nesting: which closed shells lie inside which (innermost container wins).
-  constexpr std::size_t max_nesting_shells = 256;
-  if (r.shells.size() > 1 && r.shells.size() <= max_nesting_shells) {
+  // Nesting: which closed shells lie inside which (innermost container wins), for every shell.
+  if (r.shells.size() > 1) {
+    std::vector<double> abs_volume;
+    std::vector<bool> shell_closed;
+    for (const auto& s : r.shells) {
+      abs_volume.push_back(std::abs(s.volume_mm3));
+      shell_closed.push_back(s.closed);
+    }
+    auto nesting = detail::shell_nesting(mesh, shell_faces, abs_volume, shell_closed, progress);
+    if (!nesting) return tl::unexpected(nesting.error());
     for (std::size_t i = 0; i < r.shells.size(); ++i) {
-      const Vec3 probe = mesh.vertices[mesh.triangles[shell_faces[i].front()][0]];
-      double best_volume = std::numeric_limits<double>::infinity();
-      for (std::size_t j = 0; j < r.shells.size(); ++j) {
-        if (i == j || !r.shells[j].closed) continue;
-        if (std::abs(r.shells[j].volume_mm3) <= std::abs(r.shells[i].volume_mm3)) continue;
-        if (point_inside_shell(mesh, shell_faces[j], probe) && std::abs(r.shells[j].volume_mm3) < best_volume) {
-          best_volume = std::abs(r.shells[j].volume_mm3);
-          r.shells[i].enclosed_by = static_cast<int>(j);
-        }
-      }
+      r.shells[i].enclosed_by = nesting->enclosed_by[i];
+      r.shells[i].nesting_checked = nesting->checked[i];
+      r.nesting_unchecked += !nesting->checked[i];
     }
     for (auto& s : r.shells) {
       s.internal_void = s.closed && s.enclosed_by >= 0 && s.volume_mm3 < 0 &&
@@ -205,18 +221,44 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
   if (progress) progress->update("validating", 0.5);
 
   if (params.check_self_intersections && !mesh.triangles.empty()) {
-    auto si = count_self_intersections(mesh, progress);
+    SubProgress sub(progress, 0.5, 1.0);
+    auto si = count_self_intersections(mesh, progress ? &sub : nullptr);
     if (!si) return tl::unexpected(si.error());
     r.self_intersecting_pairs = *si;
   }
   if (progress) progress->update("validating", 1.0);
 
   // Verdict, most serious problem first.
-  const bool holes_small = r.largest_hole_edges <= static_cast<std::size_t>(params.max_hole_edges) &&
-                           r.largest_hole_area_mm2 <= params.max_hole_area_rel * r.area_mm2;
   const bool flawless = r.closed && r.manifold && r.outward && r.degenerate_repeated == 0 &&
-                        r.degenerate_zero_area == 0 && r.duplicate_faces == 0 && r.self_intersecting_pairs <= 0 &&
-                        r.internal_voids == 0;
+                        r.degenerate_zero_area == 0 && r.duplicate_faces == 0 &&
+                        r.self_intersecting_pairs <= 0 && r.internal_voids == 0 && r.nesting_unchecked == 0;
+  const std::vector<std::string> problems = detail::problem_list(r);
+
+  if (r.triangles == 0) {
+    r.verdict = Verdict::Rejected;
+    r.problems = "the mesh has no triangles";
+  } else if (flawless) {
+    r.verdict = Verdict::Ready;
+    r.reason = fmt::format("closed, manifold, outward-facing solid of {} shell{}", r.shells.size(),
+                           r.shells.size() == 1 ? "" : "s");
+    return r;
+  } else if (r.unfillable_holes > 0) {
+    r.verdict = Verdict::Rejected;
+    r.problems =
+        detail::hole_problem(r.holes, r.boundary_loops, params.max_hole_edges, params.max_hole_area_rel);
+    r.advice = "close it in a modelling tool";
+  } else {
+    r.verdict = Verdict::Repairable;
+    r.problems = fmt::format("{}", fmt::join(problems, ", "));
+    r.advice = "run `moldcell repair` (or --repair)";
+  }
+  r.reason = r.advice.empty() ? r.problems : r.problems + "; " + r.advice;
+  return r;
+}
+
+namespace detail {
+
+std::vector<std::string> problem_list(const MeshReport& r) {
   std::vector<std::string> problems;
   if (r.boundary_edges > 0)
     problems.push_back(fmt::format("{} hole{} ({} boundary edges)", r.boundary_loops, r.boundary_loops == 1 ? "" : "s",
@@ -235,29 +277,30 @@ Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params, Prog
   if (r.internal_voids > 0)
     problems.push_back(fmt::format("{} sealed internal void{} (cannot be cast)", r.internal_voids,
                                    r.internal_voids == 1 ? "" : "s"));
-
-  if (r.triangles == 0) {
-    r.verdict = Verdict::Rejected;
-    r.reason = "the mesh has no triangles";
-  } else if (flawless) {
-    r.verdict = Verdict::Ready;
-    r.reason = fmt::format("closed, manifold, outward-facing solid of {} shell{}", r.shells.size(),
-                           r.shells.size() == 1 ? "" : "s");
-  } else if (r.boundary_edges > 0 && !holes_small) {
-    r.verdict = Verdict::Rejected;
-    const auto too_big =
-        r.largest_hole_edges > static_cast<std::size_t>(params.max_hole_edges)
-            ? fmt::format("the longest has {} edges (limit {})", r.largest_hole_edges, params.max_hole_edges)
-            : fmt::format("the largest would need a patch of {:.0f}% of the surface (limit {:.0f}%)",
-                          100 * r.largest_hole_area_mm2 / std::max(r.area_mm2, 1e-300), 100 * params.max_hole_area_rel);
-    r.reason = fmt::format("open surface, not a solid: {} boundary loop{}, {}; close it in a modelling tool",
-                           r.boundary_loops, r.boundary_loops == 1 ? "" : "s", too_big);
-  } else {
-    r.verdict = Verdict::Repairable;
-    r.reason = fmt::format("{}; run `moldcell repair` (or --repair)", fmt::join(problems, ", "));
-  }
-  return r;
+  if (r.nesting_unchecked > 0)
+    problems.push_back(fmt::format("{} shell{} not checked for nesting (every ray grazed an edge)",
+                                   r.nesting_unchecked, r.nesting_unchecked == 1 ? "" : "s"));
+  return problems;
 }
+
+std::string hole_problem(const std::vector<HoleReport>& holes, std::size_t loops, int max_hole_edges,
+                         double max_hole_area_rel) {
+  const auto unfillable = static_cast<std::size_t>(
+      std::count_if(holes.begin(), holes.end(), [](const HoleReport& h) { return !h.fillable; }));
+  if (holes.empty() || unfillable == 0) return {};
+  // The worst hole is the first (see MeshReport::holes): its numbers, all of one hole.
+  const HoleReport& h = holes.front();
+  const std::string count = loops == 1
+                                ? std::string("1 hole")
+                                : fmt::format("{} holes, {} of them too large to fill", loops, unfillable);
+  return fmt::format(
+      "open surface, not a solid: {}; {} has {} edges (limit {}) and would need a patch "
+      "covering {:.1f}% of the surface (limit {:.0f}%)",
+      count, loops == 1 ? "it" : "the largest", h.edges, max_hole_edges, 100 * h.patch_area_rel,
+      100 * max_hole_area_rel);
+}
+
+}  // namespace detail
 
 std::vector<std::size_t> tiny_shells(const MeshReport& report, double min_volume_mm3) {
   std::vector<std::size_t> out;
@@ -284,36 +327,50 @@ nlohmann::json to_json(const MeshReport& r) {
                       {"volume_mm3", s.volume_mm3},
                       {"area_mm2", s.area_mm2},
                       {"enclosed_by", s.enclosed_by},
-                      {"internal_void", s.internal_void}});
+                      {"internal_void", s.internal_void},
+                      {"nesting_checked", s.nesting_checked}});
+  nlohmann::json holes = nlohmann::json::array();
+  for (const auto& h : r.holes)
+    holes.push_back({{"edges", h.edges},
+                     {"perimeter_mm", h.perimeter_mm},
+                     {"patch_area_mm2", h.patch_area_mm2},
+                     {"patch_area_rel", h.patch_area_rel},
+                     {"fillable", h.fillable}});
   const auto box = [&](const Vec3& v) { return nlohmann::json::array({v.x, v.y, v.z}); };
-  return {{"triangles", r.triangles},
-          {"vertices", r.vertices},
-          {"edges", r.edges},
-          {"shells", shells},
-          {"boundary_edges", r.boundary_edges},
-          {"boundary_loops", r.boundary_loops},
-          {"largest_hole_edges", r.largest_hole_edges},
-          {"largest_hole_perimeter_mm", r.largest_hole_perimeter_mm},
-          {"largest_hole_area_mm2", r.largest_hole_area_mm2},
-          {"nonmanifold_edges", r.nonmanifold_edges},
-          {"nonmanifold_vertices", r.nonmanifold_vertices},
-          {"inconsistent_edges", r.inconsistent_edges},
-          {"degenerate_repeated", r.degenerate_repeated},
-          {"degenerate_zero_area", r.degenerate_zero_area},
-          {"duplicate_faces", r.duplicate_faces},
-          {"self_intersecting_pairs",
-           r.self_intersecting_pairs >= 0 ? nlohmann::json(r.self_intersecting_pairs) : nlohmann::json(nullptr)},
-          {"closed", r.closed},
-          {"manifold", r.manifold},
-          {"oriented", r.oriented},
-          {"outward", r.outward},
-          {"internal_voids", r.internal_voids},
-          {"area_mm2", r.area_mm2},
-          {"volume_mm3", r.volume_mm3},
-          {"bbox_min", r.bbox.empty() ? nlohmann::json(nullptr) : box(r.bbox.min)},
-          {"bbox_max", r.bbox.empty() ? nlohmann::json(nullptr) : box(r.bbox.max)},
-          {"verdict", std::string(to_string(r.verdict))},
-          {"reason", r.reason}};
+  return {
+      {"triangles", r.triangles},
+      {"vertices", r.vertices},
+      {"edges", r.edges},
+      {"shells", shells},
+      {"boundary_edges", r.boundary_edges},
+      {"boundary_loops", r.boundary_loops},
+      {"largest_hole_edges", r.largest_hole_edges},
+      {"largest_hole_perimeter_mm", r.largest_hole_perimeter_mm},
+      {"largest_hole_area_mm2", r.largest_hole_area_mm2},
+      {"unfillable_holes", r.unfillable_holes},
+      {"holes", holes},
+      {"nonmanifold_edges", r.nonmanifold_edges},
+      {"nonmanifold_vertices", r.nonmanifold_vertices},
+      {"inconsistent_edges", r.inconsistent_edges},
+      {"degenerate_repeated", r.degenerate_repeated},
+      {"degenerate_zero_area", r.degenerate_zero_area},
+      {"duplicate_faces", r.duplicate_faces},
+      {"self_intersecting_pairs",
+       r.self_intersecting_pairs >= 0 ? nlohmann::json(r.self_intersecting_pairs) : nlohmann::json(nullptr)},
+      {"closed", r.closed},
+      {"manifold", r.manifold},
+      {"oriented", r.oriented},
+      {"outward", r.outward},
+      {"internal_voids", r.internal_voids},
+      {"nesting_unchecked", r.nesting_unchecked},
+      {"area_mm2", r.area_mm2},
+      {"volume_mm3", r.volume_mm3},
+      {"bbox_min", r.bbox.empty() ? nlohmann::json(nullptr) : box(r.bbox.min)},
+      {"bbox_max", r.bbox.empty() ? nlohmann::json(nullptr) : box(r.bbox.max)},
+      {"verdict", std::string(to_string(r.verdict))},
+      {"reason", r.reason},
+      {"problems", r.problems},
+      {"advice", r.advice}};
 }
 
 std::string format_report(const MeshReport& r, const std::string& name) {
@@ -333,7 +390,13 @@ std::string format_report(const MeshReport& r, const std::string& name) {
   out += fmt::format("  vertices             {}\n", r.vertices);
   out += fmt::format("  shells               {} (genus {})\n", r.shells.size(), genus);
   out += fmt::format("  closed               {}\n", r.closed ? "yes" : "no");
-  out += fmt::format("  boundary edges       {} in {} loops\n", r.boundary_edges, r.boundary_loops);
+  out += fmt::format("  boundary edges       {} in {} loop{}\n", r.boundary_edges, r.boundary_loops,
+                     r.boundary_loops == 1 ? "" : "s");
+  if (!r.holes.empty())
+    out += fmt::format(
+        "  largest hole         {} edges, {:.1f} mm around, patch {:.1f} mm² ({:.1f}% of the surface){}\n",
+        r.largest_hole_edges, r.largest_hole_perimeter_mm, r.largest_hole_area_mm2,
+        100 * r.holes.front().patch_area_rel, r.holes.front().fillable ? "" : ", too large to fill");
   out += fmt::format("  non-manifold         {} edges, {} vertices\n", r.nonmanifold_edges, r.nonmanifold_vertices);
   out += fmt::format("  orientation          {}\n",
                      r.oriented ? (r.outward ? "consistent, outward" : "consistent, inward")
@@ -344,7 +407,9 @@ std::string format_report(const MeshReport& r, const std::string& name) {
   out += fmt::format("  self-intersections   {}\n",
                      r.self_intersecting_pairs < 0 ? std::string("not checked")
                                                    : fmt::format("{} face pairs", r.self_intersecting_pairs));
-  out += fmt::format("  internal voids       {}\n", r.internal_voids);
+  out += fmt::format(
+      "  internal voids       {}{}\n", r.internal_voids,
+      r.nesting_unchecked > 0 ? fmt::format(" ({} shells not checked)", r.nesting_unchecked) : "");
   out += fmt::format("  area                 {:.2f} mm²\n", r.area_mm2);
   out += fmt::format("  volume               {:.2f} mm³\n", r.volume_mm3);
   out += fmt::format("  size                 {:.2f} × {:.2f} × {:.2f} mm\n", size.x, size.y, size.z);

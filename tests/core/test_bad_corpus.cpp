@@ -3,9 +3,12 @@
 
 #include <catch2/catch.hpp>
 #include <cstdio>
-#include <set>
 #include <fstream>
+#include <regex>
+#include <set>
 #include <sstream>
+
+#include <fmt/format.h>
 
 #include <sys/wait.h>
 #include <unistd.h>
@@ -157,4 +160,94 @@ TEST_CASE("usage errors and missing files exit 2 with one line", "[cli]") {
   CHECK(bad_config.exit_code == 2);
   CHECK_THAT(bad_config.err, Catch::Contains("unknown keys"));
   CHECK(lines(bad_config.err) == 1);
+}
+
+namespace {
+
+// The text after `label` up to the end of its line ("" when absent).
+std::string line_after(const std::string& text, const std::string& label) {
+  const auto at = text.find(label);
+  if (at == std::string::npos) return {};
+  const auto begin = at + label.size();
+  return text.substr(begin, text.find('\n', begin) - begin);
+}
+
+// Every "N self-intersecting face pairs" (or inspect's "N face pairs") figure in `text`.
+std::vector<long long> intersection_figures(const std::string& text) {
+  std::vector<long long> out;
+  const std::regex figure("([0-9]+) (self-intersecting )?face pairs");
+  for (auto it = std::sregex_iterator(text.begin(), text.end(), figure); it != std::sregex_iterator(); ++it)
+    out.push_back(std::stoll((*it)[1]));
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("inspect and repair give an open shell the same holes, numbers and advice", "[cli][holes]") {
+  // The sphere of open_hole.stl with its upper half gone too and one triangle punched out below:
+  // an opening over about half of what is left, and a small hole.
+  auto read = core::read_mesh(test::model("bad/open_hole.stl"));
+  REQUIRE(read);
+  core::Mesh m = read->mesh;
+  std::vector<core::Triangle> kept;
+  bool punched = false;
+  for (const auto& t : m.triangles) {
+    const double z = (m.vertices[t[0]].z + m.vertices[t[1]].z + m.vertices[t[2]].z) / 3;
+    if (z > 0) continue;
+    if (z < -20 && !punched) {
+      punched = true;
+      continue;
+    }
+    kept.push_back(t);
+  }
+  m.triangles = kept;
+  const auto file =
+      std::filesystem::temp_directory_path() / ("moldcell_open_shell_" + std::to_string(getpid()) + ".stl");
+  REQUIRE(core::write_mesh(m, file.string()));
+  auto report = core::validate(m);
+  REQUIRE(report);
+  REQUIRE(report->holes.size() == 2);
+  REQUIRE(report->verdict == core::Verdict::Rejected);
+
+  const auto inspected = run_cli("inspect " + file.string());
+  CHECK(inspected.exit_code == 2);
+  const std::string reason = line_after(inspected.out, "verdict              rejected: ");
+  CHECK(reason == report->reason);
+  CHECK_THAT(reason, Catch::Contains(fmt::format("the largest has {} edges", report->holes[0].edges)));
+  CHECK_THAT(
+      line_after(inspected.out, "largest hole         "),
+      Catch::StartsWith(fmt::format("{} edges", report->holes[0].edges)) &&
+          Catch::Contains(fmt::format("({:.1f}% of the surface)", 100 * report->holes[0].patch_area_rel)));
+  const auto out = std::filesystem::temp_directory_path() /
+                   ("moldcell_open_shell_out_" + std::to_string(getpid()) + ".stl");
+  const auto repaired = run_cli("repair " + file.string() + " " + out.string());
+  CHECK(repaired.exit_code == 2);
+  CHECK(lines(repaired.err) == 1);
+  CHECK_THAT(repaired.err, Catch::Contains("cannot repair: " + reason));
+  for (const auto& text : {inspected.out, repaired.err}) {
+    CHECK_THAT(text, !Catch::Contains(" 0.0%") && !Catch::Contains("--repair") &&
+                         !Catch::Contains("moldcell repair"));
+    CHECK_THAT(text, Catch::Contains("close it in a modelling tool"));
+  }
+  CHECK_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove(file);
+}
+
+TEST_CASE("repair never reports more self-intersecting pairs than inspect counted", "[cli][corpus]") {
+  const auto out =
+      std::filesystem::temp_directory_path() / ("moldcell_si_" + std::to_string(getpid()) + ".stl");
+  std::size_t checked = 0;
+  for (const auto& e : corpus) {
+    if (e.repair_exit != 0) continue;
+    INFO(e.file);
+    const auto inspected = run_cli("inspect " + test::model(e.file).string());
+    const auto counted = intersection_figures(line_after(inspected.out, "self-intersections   "));
+    const long long before = counted.empty() ? 0 : counted.front();
+    const auto repaired = run_cli("repair " + test::model(e.file).string() + " " + out.string());
+    REQUIRE(repaired.exit_code == 0);
+    for (auto n : intersection_figures(repaired.out)) CHECK(n <= before);
+    checked += before > 0;
+  }
+  CHECK(checked >= 5);  // the two sphere files, the teapot and two Thingi10K files intersect
+  std::filesystem::remove(out);
 }

@@ -1,10 +1,15 @@
 // Repair: each defect class comes out as a valid solid (or is refused with a reason), and
 // volumes are preserved.
 
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <functional>
 #include <numeric>
+#include <optional>
+#include <string_view>
 
+#include <fmt/format.h>
 #include <catch2/catch.hpp>
 
 #include <moldcell/core/mesh_io.hpp>
@@ -266,13 +271,20 @@ TEST_CASE("a voxel rebuild that pinches off a tip drops the debris shell and say
   }
 }
 
-TEST_CASE("dragon.stl: 20 self-intersecting pairs resolved, volume within 1%", "[repair][slow]") {
+TEST_CASE("dragon.stl: 20 self-intersecting pairs mended locally, the scan's triangles and detail kept",
+          "[repair][slow]") {
   auto read = core::read_mesh(test::model("real/stl/dragon.stl"));
   REQUIRE(read);
   const double input_volume = core::signed_volume(read->mesh);
   const auto r = repaired("real/stl/dragon.stl");
   CHECK(r.before.self_intersecting_pairs == 20);
-  CHECK(r.after.volume_mm3 == Approx(input_volume).epsilon(0.01));
+  CHECK_FALSE(r.voxel_remeshed);
+  CHECK(r.local_faces_cut > 0);
+  CHECK(r.after.triangles >= r.before.triangles * 995 / 1000);
+  CHECK(r.after.volume_mm3 == Approx(input_volume).epsilon(0.001));
+  // Flat patches over a few faces each: well under the 0.26 mm voxels' softening everywhere else.
+  CHECK(r.hausdorff_max_mm < 1.3);
+  CHECK(r.hausdorff_rms_mm < 0.03);
 }
 
 TEST_CASE("dragon_vrip_res3.stl: non-manifold scan rebuilt, volume within 1% of the voxel estimate",
@@ -281,4 +293,212 @@ TEST_CASE("dragon_vrip_res3.stl: non-manifold scan rebuilt, volume within 1% of 
   CHECK(r.before.nonmanifold_edges == 2094);
   REQUIRE(r.voxel_remeshed);
   CHECK(r.after.volume_mm3 == Approx(r.voxel_volume_mm3).epsilon(0.01));
+  // Splitting its non-manifold vertices makes more touching pairs; repair quotes inspect's count.
+  CHECK(r.before.self_intersecting_pairs == 115);
+  CHECK_THAT(all_actions(r), Catch::Contains("because 115 self-intersecting face pairs"));
+  CHECK(r.hausdorff_max_mm > 0);
+}
+
+namespace {
+
+// A fine sphere (r = 25 mm, 128 × 64, 1.2 mm edges) with one equator vertex moved three faces
+// along, 0.02 mm above the surface there: its fan now cuts through the faces it lies over, a few
+// self-intersecting pairs on an otherwise valid, detailed surface that is still within 0.1 mm of
+// the sphere almost everywhere.
+core::Mesh folded_sphere() {
+  core::Mesh m = test::uv_sphere(25, 128, 64);
+  const std::uint32_t v = 1 + 31 * 128;                     // ring 32 (the equator), segment 0
+  const auto& t = m.triangles[128 * (1 + 2 * 30) + 2 * 3];  // band 31, segment 3
+  const core::Vec3 c = (m.vertices[t[0]] + m.vertices[t[1]] + m.vertices[t[2]]) * (1.0 / 3);
+  m.vertices[v] = c + core::normalized(c) * 0.02;
+  return m;
+}
+
+// Records what repair reports, in order.
+struct Recorder final : core::Progress {
+  std::vector<std::pair<std::string, double>> updates;
+  void update(std::string_view stage, double fraction) override {
+    updates.emplace_back(std::string(stage), fraction);
+  }
+};
+
+// Each stage is one unbroken run of updates whose fraction never decreases.
+void check_stages(const Recorder& rec) {
+  std::vector<std::string> order;
+  double last = 0;
+  for (const auto& [stage, fraction] : rec.updates) {
+    if (order.empty() || order.back() != stage) {
+      INFO(stage);
+      CHECK(std::find(order.begin(), order.end(), stage) == order.end());
+      order.push_back(stage);
+      last = 0;
+    }
+    INFO(stage << " at " << fraction << " after " << last);
+    CHECK(fraction >= last);
+    CHECK(fraction <= 1);
+    last = fraction;
+  }
+  REQUIRE(order.size() >= 3);
+  CHECK(order.front() == "checking the input");
+  CHECK(order.back() == "measuring the change");
+  CHECK(rec.updates.back().second == 1);
+}
+
+}  // namespace
+
+TEST_CASE("a few self-intersecting pairs are mended locally: the triangles and the detail stay",
+          "[repair][local]") {
+  const core::Mesh input = folded_sphere();
+  auto before = core::validate(input);
+  REQUIRE(before);
+  REQUIRE(before->self_intersecting_pairs > 0);
+  REQUIRE(before->self_intersecting_pairs < 20);
+  REQUIRE(before->closed);
+  Recorder rec;
+  auto r = core::repair(input, {}, &rec);
+  REQUIRE(r);
+  INFO(all_actions(*r));
+  CHECK(r->after.verdict == core::Verdict::Ready);
+  CHECK(r->after.closed);
+  CHECK(r->after.manifold);
+  CHECK(r->after.self_intersecting_pairs == 0);
+  CHECK_FALSE(r->voxel_remeshed);
+  CHECK(r->local_faces_cut > 0);
+  CHECK(r->local_faces_cut < 100);
+  CHECK(r->after.triangles >= r->before.triangles * 99 / 100);
+  CHECK(r->after.triangles <= r->before.triangles * 101 / 100);
+  CHECK_THAT(all_actions(*r),
+             Catch::Contains("removed the " + std::to_string(before->self_intersecting_pairs) +
+                             " self-intersecting face pair"));
+  // Only the patch moved, by a fraction of an edge (the diagonal is 87 mm).
+  CHECK(r->hausdorff_max_mm > 0);
+  CHECK(r->hausdorff_max_mm < 0.3);
+  CHECK(r->hausdorff_rms_mm < 0.01);
+  // Against the sphere before the fold: the refilled patch is a flat, refined one across 4 mm.
+  auto to_sphere = core::hausdorff_distance(r->mesh, test::uv_sphere(25, 128, 64));
+  REQUIRE(to_sphere);
+  CHECK(to_sphere->max_mm < 0.3);
+  CHECK(r->after.volume_mm3 == Approx(r->before.volume_mm3).epsilon(0.002));
+  check_stages(rec);
+}
+
+TEST_CASE("the voxel rebuild reports its distance to the input and its stages", "[repair][local]") {
+  auto read = core::read_mesh(test::model("bad/self_intersecting_shells.stl"));
+  REQUIRE(read);
+  Recorder rec;
+  auto r = core::repair(read->mesh, {}, &rec);
+  REQUIRE(r);
+  REQUIRE(r->voxel_remeshed);  // cutting a band around where the spheres overlap would split each
+  CHECK(r->local_faces_cut == 0);
+  // The union loses the two caps inside the other sphere: they lie up to 20 mm from the output.
+  CHECK(r->hausdorff_max_mm > 10);
+  CHECK(r->hausdorff_max_mm < 25);
+  CHECK(r->hausdorff_rms_mm > 0);
+  check_stages(rec);
+  std::vector<std::string> stages;
+  for (const auto& u : rec.updates)
+    if (stages.empty() || stages.back() != u.first) stages.push_back(u.first);
+  CHECK(std::find(stages.begin(), stages.end(), "voxel rebuild") != stages.end());
+}
+
+TEST_CASE("hausdorff_distance: a sphere against itself moved by 1 mm", "[repair][distance]") {
+  const core::Mesh a = test::uv_sphere(25, 64, 32);
+  core::Mesh b = a;
+  for (auto& v : b.vertices) v.z += 1;
+  auto same = core::hausdorff_distance(a, a);
+  REQUIRE(same);
+  CHECK(same->max_mm < 1e-9);
+  auto moved = core::hausdorff_distance(a, b);
+  REQUIRE(moved);
+  CHECK(moved->max_mm <= 1 + 1e-9);
+  CHECK(moved->max_mm > 0.9);  // at the poles the shift is along the normal
+  CHECK(moved->rms_mm < moved->max_mm);
+  CHECK(moved->rms_mm > 0.3);
+  CHECK_FALSE(core::hausdorff_distance(a, core::Mesh{}));
+}
+
+TEST_CASE("repair refuses an unfillable hole in the words of inspect", "[repair][holes]") {
+  // A sphere whose top half and more is gone: one 128-edge opening over half of what is left.
+  core::Mesh m = test::uv_sphere(25, 128, 64);
+  m.triangles.erase(m.triangles.begin(), m.triangles.begin() + 128 * (1 + 2 * 34));
+  core::compact_vertices(m);
+  auto inspected = core::validate(m);
+  REQUIRE(inspected);
+  REQUIRE(inspected->verdict == core::Verdict::Rejected);
+  auto r = core::repair(m);
+  REQUIRE_FALSE(r);
+  CHECK(r.error().code == core::ErrorCode::Unrepairable);
+  CHECK(r.error().message == inspected->reason);
+  CHECK_THAT(r.error().message,
+             Catch::Contains("1 hole; it has 128 edges (limit 200) and would need a patch covering " +
+                             fmt::format("{:.1f}%", 100 * inspected->holes.at(0).patch_area_rel)));
+}
+
+namespace {
+
+// Moves up to `count` vertices of `m`, spread over it, each onto the centroid of a face two rings
+// away (0.02 mm above it), no two folds sharing a vertex: each fold cuts through the faces it lies
+// over, as folded_sphere does. Returns how many were moved.
+int fold_vertices(core::Mesh& m, int count) {
+  std::vector<std::vector<std::uint32_t>> vertex_faces(m.vertices.size());
+  for (std::uint32_t f = 0; f < m.triangles.size(); ++f)
+    for (auto v : m.triangles[f]) vertex_faces[v].push_back(f);
+  std::vector<bool> touched(m.vertices.size());
+  int done = 0;
+  const auto step = static_cast<std::uint32_t>(m.vertices.size() / static_cast<std::size_t>(count));
+  for (std::uint32_t v = 0; v < m.vertices.size() && done < count; v += step) {
+    std::vector<std::uint32_t> ring;
+    for (auto f : vertex_faces[v])
+      for (auto w : m.triangles[f]) ring.push_back(w);
+    auto in_ring = [&](std::uint32_t x) { return std::find(ring.begin(), ring.end(), x) != ring.end(); };
+    if (std::any_of(ring.begin(), ring.end(), [&](std::uint32_t w) { return touched[w]; })) continue;
+    std::optional<std::uint32_t> target;
+    for (auto w : ring)
+      for (auto f : vertex_faces[w])
+        for (auto x : m.triangles[f])
+          for (auto g : vertex_faces[x])
+            if (!target && std::none_of(m.triangles[g].begin(), m.triangles[g].end(), in_ring)) target = g;
+    if (!target) continue;
+    const auto& t = m.triangles[*target];
+    const core::Vec3 c = (m.vertices[t[0]] + m.vertices[t[1]] + m.vertices[t[2]]) * (1.0 / 3);
+    m.vertices[v] = c + core::normalized(core::triangle_normal(m, t)) * 0.02;
+    for (auto w : ring) touched[w] = true;
+    for (auto x : t) touched[x] = true;
+    ++done;
+  }
+  return done;
+}
+
+}  // namespace
+
+TEST_CASE("a scan with folded vertices: a few are mended locally, many by an adaptive voxel surface",
+          "[repair][slow]") {
+  auto read = core::read_mesh(test::model("real/stl/armadillo.stl"));
+  REQUIRE(read);
+  core::weld_exact(read->mesh);
+  SECTION("4 folds: the 29,170 triangles stay, within a millimetre") {
+    core::Mesh m = read->mesh;
+    REQUIRE(fold_vertices(m, 4) == 4);
+    auto r = core::repair(m);
+    REQUIRE(r);
+    INFO(all_actions(*r));
+    REQUIRE(r->before.self_intersecting_pairs > 0);
+    CHECK(r->after.verdict == core::Verdict::Ready);
+    CHECK_FALSE(r->voxel_remeshed);
+    CHECK(r->after.triangles >= r->before.triangles * 995 / 1000);
+    CHECK(r->hausdorff_max_mm < 1);
+    CHECK(r->hausdorff_rms_mm < 0.02);
+  }
+  SECTION("over 200 folds: too far for flat patches, rebuilt without growing past the adaptive surface") {
+    core::Mesh m = read->mesh;
+    REQUIRE(fold_vertices(m, 250) > 200);
+    auto r = core::repair(m);
+    REQUIRE(r);
+    INFO(all_actions(*r));
+    CHECK(r->after.verdict == core::Verdict::Ready);
+    CHECK(r->voxel_remeshed);
+    // The uniform rebuild it fell back to before had 526,268 triangles (18×).
+    CHECK(r->after.triangles < 6 * r->before.triangles);
+    CHECK(r->hausdorff_max_mm < 1);
+  }
 }

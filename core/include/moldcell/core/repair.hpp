@@ -1,10 +1,12 @@
 #pragma once
 // Mesh repair: weld, drop degenerate and duplicate faces, fix orientation (outward), stitch and
 // fill small holes, fill sealed internal voids, drop closed shells too small to be more than
-// debris, and fall back to a voxel remesh (OpenVDB level set) when the result still is not a
-// valid solid (self-intersections, leftover non-manifold geometry). CGAL 5.5's experimental local
-// self-intersection removal was tried and dropped: on some inputs of the broken-file corpus it ran
-// for minutes.
+// debris, mend self-intersections locally (cut out the intersecting faces with a ring around them,
+// refill the holes), and fall back to a voxel remesh (OpenVDB level set) only when the result
+// still is not a valid solid. CGAL 5.5's experimental local self-intersection removal was tried
+// and dropped: on some inputs of the broken-file corpus it ran for minutes. Hole fairing
+// (triangulate_refine_and_fair_hole) needs Eigen, which core does not link: patches are refined,
+// not faired.
 
 #include <string>
 #include <vector>
@@ -57,10 +59,25 @@ struct RepairResult {
   bool voxel_remeshed = false;
   double voxel_size_mm = 0;       ///< when voxel_remeshed
   double voxel_volume_mm3 = 0;    ///< the level set's own volume estimate, when voxel_remeshed
+  std::size_t local_faces_cut = 0;  ///< faces cut out and refilled around self-intersections
+  /// Two-sided distance between input and output (hausdorff_distance), mm; −1 when not measured
+  /// (an input without a face of nonzero area).
+  double hausdorff_max_mm = -1;
+  double hausdorff_rms_mm = -1;
 };
 
 /// Repairs `mesh`. Errors: Unrepairable (with the reason), Cancelled, Internal. `progress` may be null.
 Result<RepairResult> repair(const Mesh& mesh, const RepairParams& params = {}, Progress* progress = nullptr);
+
+/// Two-sided distance between two surfaces (mm): from points sampled on each (every vertex and
+/// `samples` more, area-weighted, from a fixed seed) to the other's nearest point (CGAL AABB tree).
+struct SurfaceDistance {
+  double max_mm = 0;  ///< the (approximate) Hausdorff distance: the larger of both directions
+  double rms_mm = 0;  ///< root mean square over the samples of both sides
+  std::size_t samples = 0;
+};
+/// Errors: InvalidArgument (a mesh without a face of nonzero area), Internal.
+Result<SurfaceDistance> hausdorff_distance(const Mesh& a, const Mesh& b, std::size_t samples = 200'000);
 
 struct VoxelRemeshResult {
   Mesh mesh;

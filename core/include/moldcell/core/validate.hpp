@@ -23,8 +23,8 @@ struct ValidateParams {
   /// A boundary loop counts as a small, fillable hole when it has at most this many edges
   /// (range 3..100000, default 200) ...
   int max_hole_edges = 200;
-  /// ... and a flat patch across it, |Σ p_i × p_i+1| / 2, would cover at most this fraction of
-  /// the surface area (range 0..1, default 0.2).
+  /// ... and the patch across it (HoleReport::patch_area_mm2) would cover at most this fraction
+  /// of the surface area (range 0..1, default 0.2).
   double max_hole_area_rel = 0.2;
 };
 void describe(ValidateParams& p, FieldVisitor& v);
@@ -39,6 +39,21 @@ struct ShellReport {
   double area_mm2 = 0;
   int enclosed_by = -1;      ///< index of the innermost shell containing this one, −1 if none
   bool internal_void = false;  ///< an inward-facing shell inside another: a sealed cavity
+  /// False when the nesting test could not decide whether a closed shell encloses this one (every
+  /// ray from it grazed an edge or ran along a face); then enclosed_by and internal_void are unknown.
+  bool nesting_checked = true;
+};
+
+/// One boundary loop, measured once: inspect, repair and plan all quote these numbers.
+struct HoleReport {
+  std::size_t edges = 0;
+  double perimeter_mm = 0;
+  /// Area of the patch hole filling would span across the loop: CGAL's minimal triangulation of
+  /// the polyline (for loops over 500 edges its Delaunay-restricted search only; where that finds
+  /// none, a fan from the loop's centroid, which bounds the minimal patch from above).
+  double patch_area_mm2 = 0;
+  double patch_area_rel = 0;  ///< patch_area_mm2 / the surface area
+  bool fillable = false;      ///< within ValidateParams::max_hole_edges and max_hole_area_rel
 };
 
 enum class Verdict { Ready, Repairable, Rejected };
@@ -50,9 +65,15 @@ struct MeshReport {
   std::size_t edges = 0;
   std::size_t boundary_edges = 0;
   std::size_t boundary_loops = 0;
+  /// Every boundary loop (after welding coincident vertices, as repair sees them): the holes too
+  /// large to fill first, then by patch area, largest first.
+  std::vector<HoleReport> holes;
+  /// The first of `holes` (the worst: too large to fill if any is, else the largest): one hole,
+  /// so its edge count, perimeter and patch area always belong together.
   std::size_t largest_hole_edges = 0;
   double largest_hole_perimeter_mm = 0;
-  double largest_hole_area_mm2 = 0;  ///< of the patch that would fill it (loops within max_hole_edges)
+  double largest_hole_area_mm2 = 0;
+  std::size_t unfillable_holes = 0;      ///< holes over max_hole_edges or max_hole_area_rel
   std::size_t nonmanifold_edges = 0;     ///< edges with more than two faces
   std::size_t nonmanifold_vertices = 0;  ///< vertices whose faces form more than one fan
   std::size_t inconsistent_edges = 0;    ///< manifold edges whose two faces disagree on orientation
@@ -72,8 +93,11 @@ struct MeshReport {
   std::vector<std::uint32_t> face_shell;
   static constexpr std::uint32_t no_shell = 0xFFFFFFFFu;
   std::size_t internal_voids = 0;
+  std::size_t nesting_unchecked = 0;  ///< shells with nesting_checked false: never "ready to mold"
   Verdict verdict = Verdict::Rejected;
-  std::string reason;  ///< one sentence explaining the verdict
+  std::string reason;    ///< one sentence explaining the verdict: problems, then advice
+  std::string problems;  ///< what is wrong, without advice ("" for a ready mesh)
+  std::string advice;    ///< what to do about it: repair it, or close it in a modelling tool
 };
 
 /// Computes the report. Never fails on bad geometry (that is what it reports); errors only
