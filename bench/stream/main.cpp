@@ -1,5 +1,6 @@
-// bench_stream: lines/s the host streams to the simulator (bytes paced at the baud rate) with and
-// without ADVANCED_OK send-ahead, next to the wire limit for the same bytes; then N printers
+// bench_stream: lines/s the host streams to the simulator (bytes paced at the baud rate) with
+// ADVANCED_OK send-ahead, with send-ahead by character counting (plain ok) and one line at a time,
+// next to the wire limit for the same bytes; then N printers
 // streaming at once from this one process, with the host's CPU time (getrusage per I/O thread)
 // and the whole process's (which includes the simulators).
 //
@@ -10,9 +11,9 @@
 //
 // Then the marlin-1.1 dialect (stock 1.1.9 on an 8-bit board: 128-byte RX, BUFSIZE 4, no
 // ADVANCED_OK, the CPU time an AVR spends per command) at 250000 baud with 0.1-0.2 mm moves: the
-// host's lines/s next to a bare one-line ping-pong client's on the same simulated board, and their
-// ratio (real 1.1.9: ~118 lines/s one at a time, ~150 with send-ahead, so a host that gets more
-// than ~1.3x is not imitating the firmware).
+// host's lines/s (character counting, and one line at a time) next to a bare one-line ping-pong
+// client's on the same simulated board, and their ratio (real 1.1.9: ~118 lines/s one at a time,
+// ~150 with send-ahead, ratio ~1.27; a simulator that gives much more is kinder than the board).
 //
 //   bench_stream [--lines 3000] [--runs 3] [--printers 32] [--printer-lines 3000]
 //                [--rx-bytes 256] [--bufsize 8] [--avr-lines 1000]
@@ -65,13 +66,21 @@ struct Firmware {
   int command_buffer_lines = 8;
 };
 
-Run stream_once(int baud, bool advanced_ok, std::size_t lines, std::uint64_t seed, const Firmware& fw) {
+/// How the host keeps lines in flight.
+enum class Mode { AdvancedOk, CharCounting, PingPong };
+
+const char* mode_name(Mode m) {
+  return m == Mode::AdvancedOk ? "send-ahead" : m == Mode::CharCounting ? "char-count" : "ping-pong";
+}
+
+Run stream_once(int baud, Mode mode, std::size_t lines, std::uint64_t seed, const Firmware& fw) {
   e2e::RigOptions o;
   o.baud = baud;
   o.rx_buffer_bytes = fw.rx_buffer_bytes;
   o.command_buffer_lines = fw.command_buffer_lines;
   o.pace_baud = true;
-  o.advanced_ok = advanced_ok;
+  o.advanced_ok = mode == Mode::AdvancedOk;
+  o.send_ahead = mode != Mode::PingPong;
   o.time_scale = 1e5;  // motion is not the bottleneck: the wire is
   o.comm_timeout_s = 5;
   o.busy_timeout_s = 3;
@@ -134,10 +143,13 @@ e2e::RigOptions avr_options(std::uint64_t seed) {
   return o;
 }
 
-/// The host streaming 0.1-0.2 mm moves to the marlin-1.1 board.
-Run stream_avr(std::size_t lines, std::uint64_t seed) {
+/// The host streaming 0.1-0.2 mm moves to the marlin-1.1 board (character counting, or one line
+/// at a time when `send_ahead` is false).
+Run stream_avr(std::size_t lines, std::uint64_t seed, bool send_ahead) {
   Run run;
-  auto rig = e2e::start_rig(avr_options(seed));
+  e2e::RigOptions o = avr_options(seed);
+  o.send_ahead = send_ahead;
+  auto rig = e2e::start_rig(o);
   if (!rig) {
     run.error = rig.error().message;
     return run;
@@ -247,10 +259,10 @@ int main(int argc, char** argv) {
   std::printf("%-8s %-12s %10s %10s %7s %9s %12s\n", "baud", "mode", "lines/s", "wire l/s", "% wire",
               "in-flight", "host CPU/s");
   for (int baud : {115200, 250000}) {
-    for (bool adv : {true, false}) {
+    for (Mode mode : {Mode::AdvancedOk, Mode::CharCounting, Mode::PingPong}) {
       std::vector<Run> rs;
       for (int i = 0; i < runs; ++i) {
-        Run r = stream_once(baud, adv, lines, 100 + static_cast<std::uint64_t>(i), fw);
+        Run r = stream_once(baud, mode, lines, 100 + static_cast<std::uint64_t>(i), fw);
         if (!r.ok) {
           std::fprintf(stderr, "run failed: %s\n", r.error.c_str());
           return 1;
@@ -260,21 +272,23 @@ int main(int argc, char** argv) {
       const double lps = median(rs, [](const Run& r) { return r.lines_per_s; });
       const double wire = median(rs, [](const Run& r) { return r.wire_lines_per_s; });
       const double cpu = median(rs, [](const Run& r) { return r.host_cpu_s / r.elapsed_s; });
-      std::printf("%-8d %-12s %10.0f %10.0f %6.1f%% %9zu %11.3f\n", baud, adv ? "send-ahead" : "ping-pong",
-                  lps, wire, 100.0 * lps / wire, rs.front().max_in_flight, cpu);
+      std::printf("%-8d %-12s %10.0f %10.0f %6.1f%% %9zu %11.3f\n", baud, mode_name(mode), lps, wire,
+                  100.0 * lps / wire, rs.front().max_in_flight, cpu);
     }
   }
 
   if (avr_lines > 0) {
-    std::vector<Run> rs;
+    std::vector<Run> rs, one;
     std::vector<double> ping;
     for (int i = 0; i < runs; ++i) {
-      Run r = stream_avr(avr_lines, 200 + static_cast<std::uint64_t>(i));
-      if (!r.ok) {
-        std::fprintf(stderr, "marlin-1.1 run failed: %s\n", r.error.c_str());
+      Run r = stream_avr(avr_lines, 200 + static_cast<std::uint64_t>(i), true);
+      Run p = stream_avr(avr_lines, 200 + static_cast<std::uint64_t>(i), false);
+      if (!r.ok || !p.ok) {
+        std::fprintf(stderr, "marlin-1.1 run failed: %s\n", (r.ok ? p : r).error.c_str());
         return 1;
       }
       rs.push_back(r);
+      one.push_back(p);
       ping.push_back(ping_pong_avr(avr_lines, 300 + static_cast<std::uint64_t>(i)));
       if (ping.back() <= 0) {
         std::fprintf(stderr, "marlin-1.1 one-line ping-pong failed\n");
@@ -282,12 +296,17 @@ int main(int argc, char** argv) {
       }
     }
     const double host = median(rs, [](const Run& r) { return r.lines_per_s; });
+    const double host_one = median(one, [](const Run& r) { return r.lines_per_s; });
     const double pp = median(ping, [](double v) { return v; });
     std::printf(
         "\nmarlin-1.1 (128-byte RX, BUFSIZE 4, no ADVANCED_OK, AVR command times), 250000 baud, "
-        "0.1-0.2 mm moves:\n");
-    std::printf("  host %.0f lines/s (max %zu in flight), one-line ping-pong %.0f lines/s: ratio %.2f\n",
-                host, rs.front().max_in_flight, pp, host / pp);
+        "0.1-0.2 mm moves, medians of %d runs:\n",
+        runs);
+    std::printf("  host, character counting: %.0f lines/s (max %zu in flight)\n", host,
+                rs.front().max_in_flight);
+    std::printf("  host, one line at a time: %.0f lines/s\n", host_one);
+    std::printf("  bare one-line ping-pong client: %.0f lines/s\n", pp);
+    std::printf("  ratio to one-line ping-pong: %.2f (real 1.1.9: ~150 / ~118 = 1.27)\n", host / pp);
   }
 
   if (printers > 0) {
@@ -297,7 +316,8 @@ int main(int argc, char** argv) {
     const double t0 = wall_s();
     for (int i = 0; i < printers; ++i)
       threads.emplace_back([&, i] {
-        results[static_cast<std::size_t>(i)] = stream_once(250000, true, printer_lines, 1000 + i, fw);
+        results[static_cast<std::size_t>(i)] =
+            stream_once(250000, Mode::AdvancedOk, printer_lines, 1000 + i, fw);
       });
     for (auto& t : threads) t.join();
     const double wall = wall_s() - t0;

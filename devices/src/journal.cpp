@@ -188,6 +188,25 @@ struct Journal::Impl {
     return {};
   }
 
+  // JournalParams::fail_write: while alive, SQLite refuses every write (query_only) when the
+  // hook says the write named `what` fails.
+  class InjectedFault {
+   public:
+    InjectedFault(Impl& impl, std::string_view what)
+        : impl_(impl), on_(impl.params.fail_write && impl.params.fail_write(what)) {
+      if (on_) (void)impl_.exec("PRAGMA query_only=ON");
+    }
+    ~InjectedFault() {
+      if (on_) (void)impl_.exec("PRAGMA query_only=OFF");
+    }
+    InjectedFault(const InjectedFault&) = delete;
+    InjectedFault& operator=(const InjectedFault&) = delete;
+
+   private:
+    Impl& impl_;
+    bool on_;
+  };
+
   // Runs `body` in one transaction at the given synchronous level. Caller holds the mutex.
   template <class Body>
   core::Result<void> transaction(bool full_sync, Body&& body) {
@@ -228,6 +247,7 @@ struct Journal::Impl {
 
   core::Result<void> commit_pending_locked() {
     if (pending.empty()) return {};
+    InjectedFault fault(*this, "flush");
     auto r = transaction(false, [&] { return write_pending_locked(); });
     if (r) {
       ++stats.batches;
@@ -390,6 +410,7 @@ Journal::~Journal() = default;
 
 core::Result<void> Journal::add_job(const JournalJob& job) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "add_job");
   auto existing = impl_->select("WHERE name=?1", &job.name);
   if (!existing) return tl::unexpected(existing.error());
   if (!existing->empty()) {
@@ -425,6 +446,7 @@ core::Result<std::optional<JournalJob>> Journal::job(const std::string& name) co
 core::Result<void> Journal::start_job(const std::string& name, const std::string& printer, std::size_t first_index,
                                       std::size_t reserve_to) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "start_job");
   impl_->pending.erase(name);
   Statement forget(impl_->db, "DELETE FROM host_lines WHERE job=?1");
   forget.bind(1, name);
@@ -441,6 +463,7 @@ core::Result<void> Journal::start_job(const std::string& name, const std::string
 
 core::Result<void> Journal::reserve(const std::string& name, std::size_t limit) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "reserve");
   ++impl_->stats.reservations;
   // Pending acknowledgements ride along in the same transaction: the fsync is paid anyway, and
   // both bounds move together.
@@ -473,6 +496,7 @@ core::Result<void> Journal::flush() {
 core::Result<void> Journal::finish_job(const std::string& name, JournalJobState state, std::size_t next_index,
                                        const std::string& message) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "finish_job");
   std::int64_t line = -1;
   if (auto it = impl_->pending.find(name); it != impl_->pending.end()) {
     if (it->second.next_index == next_index) line = static_cast<std::int64_t>(it->second.line_number);
@@ -491,6 +515,7 @@ core::Result<void> Journal::finish_job(const std::string& name, JournalJobState 
 core::Result<void> Journal::set_position(const std::string& name, std::size_t next_index,
                                          std::int64_t last_line_number) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "set_position");
   impl_->pending.erase(name);
   return impl_->update_one(
       "UPDATE jobs SET next_index=?1, last_line_number=?2, updated=?3 WHERE name=?4",
@@ -502,6 +527,7 @@ core::Result<void> Journal::set_position(const std::string& name, std::size_t ne
 
 core::Result<void> Journal::host_line(const std::string& name, std::int64_t line_number) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "host_line");
   return impl_->transaction(true, [&]() -> core::Result<void> {
     Statement st(impl_->db, "INSERT OR IGNORE INTO host_lines(job,line) VALUES(?1,?2)");
     st.bind(1, name).bind(2, line_number);
@@ -524,6 +550,7 @@ core::Result<std::vector<std::int64_t>> Journal::host_lines(const std::string& n
 
 core::Result<void> Journal::request_cancel(const std::string& name, const std::string& reason) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "request_cancel");
   // A journal written before cancel requests existed gets the table here (readers open it too).
   if (auto r = impl_->exec("CREATE TABLE IF NOT EXISTS cancel_requests(job TEXT PRIMARY KEY, time REAL NOT NULL, "
                            "reason TEXT NOT NULL)");
@@ -555,6 +582,7 @@ core::Result<std::map<std::string, std::string>> Journal::cancel_requests() cons
 
 core::Result<void> Journal::log_event(const JournalEvent& e) {
   std::lock_guard lock(impl_->mutex);
+  Impl::InjectedFault fault(*impl_, "log_event");
   return impl_->transaction(false, [&]() -> core::Result<void> {
     Statement st(impl_->db, "INSERT INTO events(time,job,printer,kind,detail) VALUES(?1,?2,?3,?4,?5)");
     st.bind(1, e.time_unix_s > 0 ? e.time_unix_s : unix_now()).bind(2, e.job).bind(3, e.printer);

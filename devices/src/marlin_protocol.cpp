@@ -252,6 +252,7 @@ void describe(ProtocolParams& p, core::FieldVisitor& v) {
   v.field("rx_buffer_bytes", p.rx_buffer_bytes, {0, 65536});
   v.field("command_buffer_lines", p.command_buffer_lines, {0, 64});
   v.field("send_ahead", p.send_ahead);
+  v.field("char_count_margin_bytes", p.char_count_margin_bytes, {0, 1024});
   v.field("resend_ok_timeout_s", p.resend_ok_timeout_s, {0.05, 5});
   v.field("comm_timeout_s", p.comm_timeout_s, {0.2, 600});
   v.field("busy_timeout_s", p.busy_timeout_s, {0.2, 60});
@@ -300,6 +301,7 @@ void HostProtocol::reset_numbering(std::int64_t tag) {
   ramp_limit_ = 0;
   echo_check_ = false;
   resend_quiet_until_ = 0;
+  foreign_oks_ = 0;
   failed_ = false;
   queue_.push_front({"M110 N0", tag});
 }
@@ -317,21 +319,36 @@ const HostProtocol::HistoryEntry* HostProtocol::history_at(std::uint64_t line) c
   return &history_[static_cast<std::size_t>(line - history_base_)];
 }
 
-bool HostProtocol::window_allows(std::size_t bytes) const {
+bool HostProtocol::window_allows(std::size_t bytes, bool probe) const {
   if (in_flight_.empty()) return true;
-  // The byte bound always holds: what the firmware has not read yet must fit its RX buffer.
-  if (bytes_in_flight_ + bytes > static_cast<std::size_t>(params_.rx_buffer_bytes - 1)) return false;
+  // The byte bound holds: what the firmware has not read yet must fit its RX buffer. Except for
+  // the M105 of an ok timeout while counting characters: a lost ok leaves a line counted in
+  // flight that the firmware finished long ago (the silence says so), and only that probe's ok
+  // tells the host.
+  const bool lost_ok_probe = probe && char_counting() && consecutive_timeouts_ > 0;
+  if (bytes_in_flight_ + bytes > byte_limit() && !lost_ok_probe) return false;
   // A granted credit (timeout, wait, simulated ok) allows one line beyond the window, never more;
   // not while a resent line is the one line in flight (unless a timeout asks for a probe).
   const bool credit = extra_credit_ > 0 && (ramp_limit_ != 1 || consecutive_timeouts_ > 0);
   return in_flight_.size() < line_limit() + (credit ? 1 : 0);
 }
 
+std::size_t HostProtocol::byte_limit() const {
+  // Marlin's RX ring holds one byte less than its size; character counting keeps a margin more.
+  const int margin = char_counting() ? std::max(0, params_.char_count_margin_bytes) : 0;
+  return static_cast<std::size_t>(std::max(1, params_.rx_buffer_bytes - 1 - margin));
+}
+
 std::size_t HostProtocol::line_limit() const {
   if (!send_ahead_active()) return 1;
-  const int cap = std::max(1, params_.command_buffer_lines - 1);
-  const auto limit =
-      static_cast<std::size_t>(std::max(1, buffer_free_ < 0 ? cap : std::min(buffer_free_, cap)));
+  // Character counting: the bytes alone bound the window (a line the command queue cannot take
+  // yet waits in the RX buffer, which the byte bound keeps from overflowing). Not size_t's
+  // maximum: window_allows adds a credit to it.
+  std::size_t limit = std::size_t{1} << 20;
+  if (advanced_window()) {
+    const int cap = std::max(1, params_.command_buffer_lines - 1);
+    limit = static_cast<std::size_t>(std::max(1, buffer_free_ < 0 ? cap : std::min(buffer_free_, cap)));
+  }
   return ramp_limit_ > 0 ? std::min(limit, ramp_limit_) : limit;
 }
 
@@ -363,7 +380,7 @@ std::optional<Outgoing> HostProtocol::next_output(double now_s) {
   }
   if (queue_.empty()) return std::nullopt;
   std::string bytes = frame_line(next_line_, queue_.front().command);
-  if (!window_allows(bytes.size())) return std::nullopt;
+  if (!window_allows(bytes.size(), queue_.front().tag == kProbeTag)) return std::nullopt;
   const Queued q = std::move(queue_.front());
   queue_.pop_front();
   const CommandTiming timing = command_timing(q.command);
@@ -423,7 +440,7 @@ void HostProtocol::fail(core::ErrorCode code, std::string message) {
 void HostProtocol::on_line(std::string_view raw, double now_s) {
   bool nul = false;
   const std::string cleaned = clean_line(raw, &nul);
-  if (nul) core::logger("devices")->warn("NUL bytes in a received line (line noise): '{}'", cleaned);
+  if (nul) core::logger("devices")->info("NUL bytes in a received line (line noise): '{}'", cleaned);
   if (cleaned.empty()) return;
   last_rx_s_ = now_s;
   for (const std::string& part : split_glued(cleaned)) handle(parse_response(part), now_s);
@@ -439,6 +456,12 @@ void HostProtocol::handle_ok(const Response& r, double now_s) {
   if (awaiting_resend_ok_) {
     // The ok that follows a Resend belongs to the rejected line, not to anything in flight.
     awaiting_resend_ok_ = false;
+    return;
+  }
+  if (foreign_oks_ > 0) {
+    // The ok of a line that was not ours (a fragment answered `Unknown command`).
+    --foreign_oks_;
+    ++stats_.foreign_oks;
     return;
   }
   if (r.ok_line) {
@@ -467,11 +490,42 @@ void HostProtocol::handle_ok(const Response& r, double now_s) {
       }
     }
   }
-  if (send_ahead_active()) {
+  if (advanced_window()) {
     extra_credit_ = 1;  // an ok without N cannot be attributed while several lines are out
     return;
   }
   ack_oldest();
+}
+
+void HostProtocol::check_foreign_line(const Response& r, double now_s) {
+  // With ADVANCED_OK an ok without N is never attributed to a line: nothing to correct.
+  if (advanced_ok_) return;
+  const auto q1 = r.text.find('"');
+  const auto q2 = r.text.rfind('"');
+  if (q1 == std::string::npos || q2 <= q1 || !contains(lower(r.text), "unknown command")) return;
+  std::string_view text = std::string_view(r.text).substr(q1 + 1, q2 - q1 - 1);
+  text = text.substr(0, text.rfind('*'));  // a firmware that echoes the line's checksum too
+  // The firmware answers in order: an unknown command of ours is the oldest line in flight.
+  const HistoryEntry* h = in_flight_.empty() ? nullptr : history_at(in_flight_.front().line);
+  if (h) {
+    const std::string_view framed = std::string_view(h->bytes).substr(0, h->bytes.rfind('*'));
+    const std::string_view command = framed.substr(std::min(framed.find(' ') + 1, framed.size()));
+    // Ours, unknown to the firmware (its ok acknowledges it); a firmware may echo it in its own
+    // case or spacing.
+    if (lower(clean_line(text)) == lower(clean_line(command))) return;
+    if (text.size() == framed.size() && text.size() > 1 && text.substr(1) == framed.substr(1)) {
+      // Our line with its `N` damaged on the wire (`n462 G1 ...`): taken unnumbered, it ran
+      // nothing and the firmware still waits for it. Re-send it as if asked; the ok that
+      // follows is the unknown command's.
+      core::logger("devices")->debug("line {} reached the printer without its N ('{}'); re-sending it",
+                                     in_flight_.front().line, text);
+      accept_resend(in_flight_.front().line, now_s);
+      return;
+    }
+  }
+  // Not a line of ours: the tail of one cut by an RX flush (Marlin 1.1). Its ok follows and must
+  // not acknowledge a line of ours.
+  ++foreign_oks_;
 }
 
 void HostProtocol::handle_resend(std::uint64_t r, double now_s) {
@@ -493,6 +547,11 @@ void HostProtocol::handle_resend(std::uint64_t r, double now_s) {
     if (repeat || echo) {
       if (echo && !repeat) --echoes_left_;
       ++stats_.resends_ignored;
+      // Marlin answers every Resend with an ok: a plain one must not acknowledge a line of ours.
+      if (!advanced_ok_ && echo) {
+        awaiting_resend_ok_ = true;
+        resend_ok_deadline_ = now_s + params_.resend_ok_timeout_s;
+      }
       // Bytes still arriving: wait a little longer before the line is re-sent.
       if (params_.baud > 0)
         resend_quiet_until_ = std::max(resend_quiet_until_, now_s + 1000.0 / params_.baud);
@@ -535,9 +594,10 @@ void HostProtocol::accept_resend(std::uint64_t r, double now_s) {
     return;
   }
   if (r < acked_through_) {
-    core::logger("devices")->warn("the printer asked for line {} after it was counted as acknowledged "
-                                  "(a dialect's extra ok); re-sending from there",
-                                  r);
+    core::logger("devices")->info(
+        "the printer asked for line {} after it was counted as acknowledged "
+        "(a dialect's extra ok); re-sending from there",
+        r);
   } else if (r > 0) {
     ack_through(r - 1);
   }
@@ -629,6 +689,7 @@ void HostProtocol::handle(const Response& r, double now_s) {
       e.response = r;
       e.oldest_tag = oldest_in_flight_tag();
       events_.push_back(std::move(e));
+      if (r.kind == ResponseKind::Other) check_foreign_line(r, now_s);
       break;
     }
   }
@@ -693,6 +754,7 @@ void HostProtocol::on_tick(double now_s) {
   if (in_flight_.empty() || now_s < last_ok_s_ + ok_timeout_s()) return;
   ++stats_.timeouts;
   ++consecutive_timeouts_;
+  foreign_oks_ = 0;  // whatever ok was owed to a fragment did not come
   const int limit = printing_ ? params_.max_timeouts_printing : params_.max_timeouts_idle;
   if (consecutive_timeouts_ > limit) {
     fail(core::ErrorCode::Timeout,

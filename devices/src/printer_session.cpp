@@ -106,6 +106,10 @@ struct PrinterSession::Impl {
   // Firmware warnings during stream().
   std::size_t job_cold_warnings = 0;
   bool cold_pause_requested = false;
+  // The first command the firmware refused to extrude, while the job is paused for it, and the
+  // job's hot-end target before it.
+  std::optional<std::size_t> cold_index;
+  double cold_target_c = 0;
   std::size_t job_unknown_count = 0;
   std::vector<UnknownCommand> job_unknown;
   std::optional<core::Error> job_stop;
@@ -277,14 +281,28 @@ struct PrinterSession::Impl {
           std::lock_guard lock(state_mutex);
           st = status_;
         }
+        // The move refused is the one the firmware was taking when it said so: the oldest in flight.
+        const std::size_t total = program->commands.size();
+        ColdExtrusion cold;
+        cold.index = tag && *tag >= 0 && static_cast<std::size_t>(*tag) < total
+                         ? static_cast<std::size_t>(*tag)
+                         : std::min(job_next, total);
+        cold.source_line = total ? program->source_lines[std::min(cold.index, total - 1)] : 0;
+        MachineTracker before;
+        for (std::size_t i = 0; i < cold.index; ++i) before.apply(program->commands[i]);
+        cold.job_target_c = before.hotend_target_c();
+        cold.hotend_c = st.hotend_c;
+        cold.min_extrude_c = params.profile.min_extrude_temp_c;
+        cold_index = cold.index;
+        cold_target_c = cold.job_target_c;
         const std::string why = fmt::format(
-            "{}: the firmware refused to extrude ('{}'): the hot end is at {:.0f} °C (target {:.0f} °C), "
-            "below "
-            "its minimum extrusion temperature ({:.0f} °C in the profile); the job is paused",
-            params.transport.port, r.text, st.hotend_c, st.hotend_target_c,
-            params.profile.min_extrude_temp_c);
-        core::logger("devices")->warn("{}", why);
+            "{}: the firmware refused to extrude at line {} of the job ('{}'): the hot end is at {:.0f} °C, "
+            "the job's last target is {:.0f} °C (minimum extrusion temperature {:.0f} °C); the job is paused",
+            params.transport.port, cold.source_line, r.text, cold.hotend_c, cold.job_target_c,
+            cold.min_extrude_c);
+        core::logger("devices")->info("{}", why);
         observer->on_warning(why);
+        observer->on_cold_extrusion(cold);
       }
       return;
     }
@@ -301,7 +319,7 @@ struct PrinterSession::Impl {
     const auto q2 = r.text.rfind('"');
     if (q1 != std::string::npos && q2 > q1 + 1 && r.text.substr(q1 + 1, q2 - q1 - 1) != cmd) {
       --job_unknown_count;
-      core::logger("devices")->warn("{}: a damaged line reached the printer as '{}'", params.transport.port,
+      core::logger("devices")->info("{}: a damaged line reached the printer as '{}'", params.transport.port,
                                     r.text);
       return;
     }
@@ -363,7 +381,13 @@ struct PrinterSession::Impl {
         if (observer) observer->on_message(r.text);
         break;
       case ResponseKind::Error:
-        core::logger("devices")->warn("{}: {}", params.transport.port, r.text);
+        // Line errors (a Resend follows, or an ok is simulated) are routine: counted in the job's
+        // stats and logged; the rest is a warning.
+        if (r.error_class == ErrorClass::CommResend || r.error_class == ErrorClass::CommNoResend ||
+            r.error_class == ErrorClass::UnknownCommand)
+          core::logger("devices")->info("{}: {}", params.transport.port, r.text);
+        else
+          core::logger("devices")->warn("{}: {}", params.transport.port, r.text);
         if (observer) observer->on_message(r.text);
         if (collect) collect->push_back(r.text);
         break;
@@ -534,6 +558,8 @@ struct PrinterSession::Impl {
   }
   std::vector<std::string> pause_script(const MachineTracker& m) const;
   std::vector<std::string> resume_script(const MachineTracker& m) const;
+  std::vector<std::string> cold_resume_script(const GcodeCommands& program, std::size_t index,
+                                              const MachineTracker& now) const;
   std::vector<std::string> cancel_script(const MachineTracker& m) const;
   double park_x() const { return params.park_x_mm < 0 ? 0 : params.park_x_mm; }
   double park_y() const { return params.park_y_mm < 0 ? params.profile.bed_y_mm : params.park_y_mm; }
@@ -582,6 +608,20 @@ std::vector<std::string> PrinterSession::Impl::resume_script(const MachineTracke
   return s;
 }
 
+std::vector<std::string> PrinterSession::Impl::cold_resume_script(const GcodeCommands& program,
+                                                                  std::size_t index,
+                                                                  const MachineTracker& now) const {
+  // Back to the state before the first refused command, hot: that command and the ones after it
+  // ran without extruding and are sent again.
+  MachineTracker before;
+  for (std::size_t i = 0; i < index; ++i) before.apply(program.commands[i]);
+  const double target = cold_target_c > 0 ? cold_target_c : now.hotend_target_c();
+  std::vector<std::string> s;
+  if (target > 0) s.push_back(fmt::format("M109 S{:.0f}", target));
+  for (auto& line : resume_script(before)) s.push_back(std::move(line));
+  return s;
+}
+
 std::vector<std::string> PrinterSession::Impl::cancel_script(const MachineTracker& m) const {
   std::vector<std::string> s{"M104 S0", "M140 S0", "M107"};
   const double lift = std::clamp(params.profile.max_z_mm - m.z(), 0.0, params.park_lift_mm);
@@ -617,6 +657,8 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
   poll_pending = false;
   job_cold_warnings = 0;
   cold_pause_requested = false;
+  cold_index.reset();
+  cold_target_c = 0;
   job_unknown_count = 0;
   job_unknown.clear();
   job_stop.reset();
@@ -691,6 +733,16 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
         firmware_paused = false;
         phase = Phase::Streaming;
         set_state(SessionState::Printing);
+      } else if (cold_index) {
+        queue_script(cold_resume_script(job.program, *cold_index, machine));
+        for (std::size_t i = *cold_index; i < next_queue; ++i)
+          protocol.enqueue(job.program.commands[i], kHostTag);
+        core::logger("devices")->info("{}: resuming from command {} after reheating", params.transport.port,
+                                      *cold_index);
+        cold_index.reset();
+        cold_pause_requested = false;
+        after_script = SessionState::Printing;
+        phase = Phase::Scripted;
       } else {
         queue_script(resume_script(machine));
         cold_pause_requested = false;
@@ -775,6 +827,18 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
           " (job '{}': {} of {} commands acknowledged; known to have run: the first {}; resume at index {})",
           job.name, job_next, total, result.executed_index, result.executed_index);
   }
+  if (cold_index && result.state != JobState::Completed) {
+    // Stopped while paused for a cold extrusion: the moves from the refused one on ran dry.
+    result.executed_index = std::min(result.executed_index, *cold_index);
+    result.stopped_cold = true;
+    if (result.state == JobState::Cancelled)
+      result.error = core::Error{
+          core::ErrorCode::Cancelled,
+          fmt::format(
+              "the job stopped at its cold-extrusion pause: parked, heaters off; the first {} commands "
+              "ran (resume at index {})",
+              result.executed_index, result.executed_index)};
+  }
   result.unknown_commands = job_unknown;
   result.unknown_command_count = job_unknown_count;
   result.cold_extrusion_warnings = job_cold_warnings;
@@ -790,7 +854,9 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
   result.stats.timeouts -= stats_before.timeouts;
   result.stats.busy_lines -= stats_before.busy_lines;
   result.stats.errors_reported -= stats_before.errors_reported;
+  result.stats.foreign_oks -= stats_before.foreign_oks;
   result.stats.send_ahead = protocol.send_ahead_active();
+  result.stats.char_counting = protocol.char_counting();
   progress(true);
 
   if (result.state == JobState::Failed && stopped_by_job) {

@@ -88,6 +88,7 @@ struct WorkcellRunner::Impl {
   // Jobs a stopped controller left Interrupted (parked, heaters off): resumed with a preamble.
   std::map<std::string, std::vector<JournalJob>> resumable;  // by printer name
   std::vector<std::string> errors;                           // guarded by mutex: see report_error
+  std::map<std::string, JobStats> job_stats;                 // guarded by mutex
 
   mutable std::mutex mutex;  // guards snaps, live, live_job, user_cancels, ports, identities
   std::vector<PrinterSnapshot> snaps;
@@ -243,7 +244,14 @@ struct WorkcellRunner::Impl {
         s.bed_c = st.bed_c;
       });
     }
+    void on_cold_extrusion(const ColdExtrusion& cold) override {
+      // Nobody is at the printer to say when it is hot again: the job stops cleanly (parked,
+      // heaters off) and stays resumable from the first refused command.
+      cold_ = cold;
+      session_.cancel();
+    }
     const std::optional<core::Error>& journal_error() const { return journal_error_; }
+    const std::optional<ColdExtrusion>& cold() const { return cold_; }
 
    private:
     // Without a durable reservation the host may not send further: stop the job cleanly.
@@ -260,6 +268,7 @@ struct WorkcellRunner::Impl {
     PrinterSession& session_;
     bool first_ = true;
     std::optional<core::Error> journal_error_;
+    std::optional<ColdExtrusion> cold_;
   };
 
   // Streams cell.jobs[j] from `first` on an open session. Returns false when the session is no
@@ -312,7 +321,11 @@ struct WorkcellRunner::Impl {
       std::lock_guard lock(mutex);
       live[p] = nullptr;
       live_job[p].clear();
+      job_stats[job.name] = result.stats;
     }
+    if (result.stats.resends_requested + result.stats.timeouts > 0)
+      log->info("{} on {}: {} resends asked by the printer, {} lost oks recovered", job.name, printer.name,
+                result.stats.resends_requested, result.stats.timeouts);
     const auto by_user = user_cancel(job.name);
     if (result.state == JobState::Failed && result.link_lost && !tracker.journal_error() && !by_user &&
         !cancelling.load() && params.reconnect_timeout_s > 0)
@@ -323,6 +336,14 @@ struct WorkcellRunner::Impl {
       msg = "the journal could not be written, so the job was stopped: " + tracker.journal_error()->message;
     } else if (result.state == JobState::Completed) {
       state = JournalJobState::Done;
+    } else if (result.state == JobState::Cancelled && result.stopped_cold && tracker.cold() && !by_user) {
+      state = JournalJobState::Interrupted;
+      msg = fmt::format(
+          "interrupted: the firmware refused to extrude at line {} (the hot end at {:.0f} °C, the job's "
+          "target {:.0f} °C); parked, heaters off after command {} of {}; the next `workcell run` resumes "
+          "it there (reheat, home X Y, return)",
+          tracker.cold()->source_line, tracker.cold()->hotend_c, tracker.cold()->job_target_c,
+          result.executed_index, job.program.commands.size());
     } else if (result.state == JobState::Cancelled && cancelling.load() && !by_user) {
       // The controller was told to stop (Ctrl-C, SIGTERM, SIGHUP): the job was stopped cleanly
       // and can go on where it stopped.
@@ -747,6 +768,7 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
   {
     std::lock_guard lock(impl.mutex);
     report.errors = impl.errors;
+    report.job_stats = impl.job_stats;
   }
   report.elapsed_s = steady_now() - t0;
   report.journal = impl.journal->stats();

@@ -18,6 +18,8 @@ core::Result<void> write_record(const PrintRecord& record, const std::filesystem
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) return core::fail(core::ErrorCode::Io, "cannot write the print record " + path.string());
   for (const std::string& c : record.commands) out << nlohmann::json{{"cmd", c}}.dump() << '\n';
+  for (const std::string& f : record.fragments) out << nlohmann::json{{"fragment", f}}.dump() << '\n';
+  for (const std::string& u : record.unreadable) out << nlohmann::json{{"unreadable", u}}.dump() << '\n';
   for (const ExtrusionMove& m : record.moves) {
     out << nlohmann::json{{"move", {m.start.x, m.start.y, m.start.z, m.end.x, m.end.y, m.end.z}},
                           {"e", m.filament_mm},
@@ -37,6 +39,9 @@ core::Result<void> write_record(const PrintRecord& record, const std::filesystem
                     {"oks_sent", s.oks_sent},
                     {"rx_bytes_dropped", s.rx_bytes_dropped},
                     {"unknown_commands", s.unknown_commands},
+                    {"fragments_executed", s.fragments_executed},
+                    {"fragments_refused", s.fragments_refused},
+                    {"unreadable_lines", s.unreadable_lines},
                     {"cold_extrusions_prevented", s.cold_extrusions_prevented},
                     {"clamped_moves", s.clamped_moves},
                     {"faults_injected", s.faults_injected},

@@ -19,6 +19,7 @@
 #include <moldcell/core/log.hpp>
 
 #include "fault_plan.hpp"
+#include "gcode.hpp"
 #include "link.hpp"
 #include "machine.hpp"
 #include "protocol.hpp"
@@ -235,10 +236,17 @@ class SimulatedPrinter::Impl final : public detail::EventSource,
     c.text = std::move(body);
     c.n = n;
     c.lost_ok = faults_.fire_line(FaultKind::LostOk, n);
-    record_.commands.push_back(c.text);
+    // An unnumbered line without a command word (the tail `66 Y87.813 E0.03329` of a line cut by
+    // an RX flush, or a line whose `N` was damaged: `n462 G1 ...`) is answered `Unknown command`
+    // and runs nothing: it is not a command of the record. One with a command word runs.
+    const bool runs = n >= 0 || parse_gcode(c.text).has_value();
+    if (runs) record_.commands.push_back(c.text);
     if (fragment) {
       record_.fragments.push_back(c.text);
-      ++summary_.fragments_executed;
+      ++(runs ? summary_.fragments_executed : summary_.fragments_refused);
+    } else if (!runs) {
+      record_.unreadable.push_back(c.text);
+      ++summary_.unreadable_lines;
     }
     machine_.accept(std::move(c), t);
     // Faults that act after the line was taken.

@@ -3,6 +3,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <atomic>
 #include <fstream>
 
 #include <fmt/format.h>
@@ -94,4 +95,38 @@ TEST_CASE("status reads a workcell file whose G-code has moved away", "[journal]
   CHECK(info->journal_path == dir.path / "cell.sqlite");
   REQUIRE(info->printers.size() == 1);
   CHECK(info->printers[0] == std::make_pair(std::string("a"), std::string("/dev/ttyACM7")));
+}
+
+TEST_CASE("a write SQLite refuses fails with Io and changes nothing, and the journal works again after",
+          "[journal]") {
+  TempDir dir("moldcell-journal");
+  std::atomic<bool> refuse{false};  // the background flusher calls the hook too
+  JournalParams params;
+  params.fail_write = [&](std::string_view w) { return refuse && w != "log_event"; };
+  auto journal = Journal::open(dir.path / "j.sqlite", params);
+  REQUIRE(journal);
+  REQUIRE((*journal)->add_job(one_job()));
+  refuse = true;
+  auto started = (*journal)->start_job("a", "p1", 0, 50);
+  REQUIRE(!started);
+  CHECK(started.error().code == core::ErrorCode::Io);
+  CHECK_THAT(started.error().message, Catch::Contains("readonly"));
+  CHECK((*journal)->log_event({0, "a", "p1", "note", "still writable"}));  // only the named writes fail
+  auto row = (*journal)->job("a");
+  REQUIRE(row);
+  REQUIRE(*row);
+  CHECK((*row)->state == JournalJobState::Queued);
+  CHECK((*row)->attempts == 0);
+  refuse = false;
+  REQUIRE((*journal)->start_job("a", "p1", 0, 50));
+  refuse = true;
+  (*journal)->acknowledged("a", 9, 12);
+  CHECK(!(*journal)->flush());
+  CHECK(!(*journal)->finish_job("a", JournalJobState::Done, 100, ""));
+  refuse = false;
+  row = (*journal)->job("a");
+  REQUIRE(row);
+  REQUIRE(*row);
+  CHECK((*row)->state == JournalJobState::Printing);
+  CHECK((*row)->attempts == 1);
 }

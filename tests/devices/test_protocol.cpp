@@ -78,10 +78,18 @@ ProtocolParams fast_timeouts() {
   return q;
 }
 
+/// One line in flight (send-ahead off): the transcripts written for ping-pong.
+ProtocolParams ping_pong(ProtocolParams q = {}) {
+  q.send_ahead = false;
+  return q;
+}
+
 }  // namespace
 
 TEST_CASE("plain ok: exactly one line in flight (ping-pong)", "[devices][protocol]") {
-  Script s;
+  ProtocolParams q;
+  q.send_ahead = false;
+  Script s(q);
   s.connect(false);
   s.enqueue_moves(3);
   s.p.set_printing(true);
@@ -130,6 +138,112 @@ TEST_CASE("ADVANCED_OK: send-ahead bounded by B, BUFSIZE-1 and the RX bytes", "[
     for (int i = 0; i < 5; ++i) l.p.enqueue("G1 X100.12345 Y100.12345 Z0.30000 E1234.12345 F1234.5678 ; padded", i);
     CHECK(l.flush().size() == 1);  // two 75-byte lines exceed 127 bytes
   }
+}
+
+TEST_CASE("without ADVANCED_OK characters are counted: the unacknowledged bytes stay below the RX buffer",
+          "[devices][protocol][window]") {
+  ProtocolParams q;
+  q.rx_buffer_bytes = 128;
+  q.command_buffer_lines = 4;
+  Script s(q);
+  s.connect(false);
+  CHECK(s.p.char_counting());
+  CHECK(s.p.send_ahead_active());
+  s.enqueue_moves(40);
+  s.p.set_printing(true);
+  const auto first = s.flush();
+  REQUIRE(first.size() == 4);  // 4 x 29 bytes; a fifth would pass 128 - 1 - 8 margin bytes
+  std::size_t bytes = 0;
+  for (auto& l : first) bytes += l.size();
+  CHECK(bytes <= 119);
+  CHECK(bytes + first[0].size() > 119);
+  while (s.acked.size() < 41) {  // every plain ok acknowledges the oldest line
+    const std::size_t before = s.acked.size();
+    s.rx("ok");
+    REQUIRE(s.acked.size() == before + 1);
+    CHECK(s.acked.back() == before);
+    s.flush();
+  }
+  CHECK(s.p.idle());
+  CHECK(s.p.stats().max_lines_in_flight == 4);
+  CHECK(s.p.stats().max_bytes_in_flight <= 119);
+
+  SECTION("after a Resend one line is in flight until the resent line is acknowledged, then a ramp") {
+    Script r(q);
+    r.connect(false);
+    r.enqueue_moves(20);
+    r.p.set_printing(true);
+    REQUIRE(r.flush().size() == 4);
+    r.rx("Error:checksum mismatch, Last Line: 1");
+    r.rx("Resend: 2");
+    r.rx("ok");
+    CHECK(r.acked == r.acked_range(0, 1));
+    const auto resent = r.flush();
+    REQUIRE(resent.size() == 1);
+    CHECK(resent[0].rfind("N2 ", 0) == 0);
+    CHECK(r.flush().empty());
+    r.rx("ok");
+    CHECK(r.acked == r.acked_range(0, 2));
+    CHECK(r.flush().size() == 2);  // the ramp: two lines now, then three
+    r.rx("ok");
+    CHECK(r.flush().size() == 2);
+  }
+  SECTION("the ok of a fragment (a cut tail answered Unknown command) acknowledges nothing") {
+    Script r(q);
+    r.connect(false);
+    r.enqueue_moves(20);
+    r.p.set_printing(true);
+    REQUIRE(r.flush().size() == 4);
+    r.rx("Error:checksum mismatch, Last Line: 0");
+    r.rx("Resend: 1");
+    r.rx("ok");
+    REQUIRE(r.flush().size() == 1);
+    r.rx("echo:Unknown command: \"5 Y2.25 E0.0125\"");
+    r.rx("ok");
+    CHECK(r.acked == r.acked_range(0, 0));  // N1 is not in yet
+    CHECK(r.p.stats().foreign_oks == 1);
+    r.rx("ok");
+    CHECK(r.acked == r.acked_range(0, 1));
+  }
+}
+
+TEST_CASE("counting characters, the M105 of an ok timeout goes even when lost oks left the window full",
+          "[devices][protocol][timeout]") {
+  ProtocolParams q = fast_timeouts();
+  q.rx_buffer_bytes = 128;
+  Script s(q);
+  s.connect(false);
+  s.enqueue_moves(10);
+  s.p.set_printing(true);
+  REQUIRE(s.flush().size() == 4);  // the firmware runs all four, and their oks are lost
+  CHECK(s.flush().empty());
+  s.advance(2.1);
+  const auto probe = s.flush();
+  REQUIRE(probe.size() == 1);
+  CHECK(probe[0].find(" M105*") != std::string::npos);
+  s.rx("ok T:205.0 /205.0 B:60.0 /60.0");  // the probe's ok: the printer holds everything before it
+  CHECK(s.acked == s.acked_range(0, 5));
+  CHECK(s.flush().size() == 4);
+}
+
+TEST_CASE("a line whose N was damaged on the wire is re-sent, not counted as acknowledged by its ok",
+          "[devices][protocol][resend]") {
+  ProtocolParams q;
+  q.send_ahead = GENERATE(false, true);
+  Script s(q);
+  s.connect(false);
+  s.enqueue_moves(3);
+  s.p.set_printing(true);
+  REQUIRE(s.flush().front() == "N1 G1 X0.5 Y2.25 E0.0125*101\n");
+  // Taken without its N (`n1 ...`), answered Unknown command and ok; the firmware still wants N1.
+  s.rx("echo:Unknown command: \"n1 G1 X0.5 Y2.25 E0.0125\"");
+  s.rx("ok");
+  CHECK(s.acked == s.acked_range(0, 0));
+  const auto again = s.flush();
+  REQUIRE(!again.empty());
+  CHECK(again[0] == "N1 G1 X0.5 Y2.25 E0.0125*101\n");
+  s.rx("ok");
+  CHECK(s.acked == s.acked_range(0, 1));
 }
 
 TEST_CASE("F3: resend cascade with lines in flight is collapsed", "[devices][protocol][resend]") {
@@ -266,7 +380,7 @@ TEST_CASE("after a Resend nothing is re-sent until the bytes still on the wire h
 }
 
 TEST_CASE("F1/F2: a checksum error rewinds to exactly that line", "[devices][protocol][resend]") {
-  Script s;
+  Script s(ping_pong());
   s.connect(false);
   s.enqueue_moves(3);
   s.p.set_printing(true);
@@ -342,7 +456,7 @@ TEST_CASE("F8: a resend older than the history aborts a print, is ignored idle",
   ProtocolParams q;
   q.history_lines = 16;
   for (bool printing : {true, false}) {
-    Script s(q);
+    Script s(ping_pong(q));
     s.connect(false);
     s.p.set_printing(printing);
     s.enqueue_moves(40);
@@ -411,7 +525,7 @@ TEST_CASE("F10: endless resend of one line is 'communication stuck'", "[devices]
 TEST_CASE("F11/F12: a lost ok is recovered with a numbered M105", "[devices][protocol][timeout]") {
   ProtocolParams q = fast_timeouts();
   q.temperature_interval_s = 2;  // autoreports keep the line busy: the ok timeout still fires
-  Script s(q);
+  Script s(ping_pong(q));
   s.connect(false);
   s.enqueue_moves(3);
   s.p.set_printing(true);
@@ -434,7 +548,7 @@ TEST_CASE("F11/F12: a lost ok is recovered with a numbered M105", "[devices][pro
 TEST_CASE("without temperature reports the ok timeout has no interval floor", "[devices][protocol][timeout]") {
   ProtocolParams q = fast_timeouts();
   q.comm_timeout_s = 0.3;  // reports off (interval 0): 0.3 s, not interval + 1 s
-  Script s(q);
+  Script s(ping_pong(q));
   s.connect(false);
   s.enqueue_moves(2);
   s.p.set_printing(true);
@@ -514,7 +628,7 @@ TEST_CASE("F15/F16: long commands and busy keepalives", "[devices][protocol][tim
 }
 
 TEST_CASE("F17: wait is a capped credit while printing", "[devices][protocol][dialect]") {
-  Script s;
+  Script s(ping_pong());
   s.connect(false);
   s.enqueue_moves(5);
   s.rx("wait");  // idle: nothing

@@ -16,11 +16,15 @@
 
 namespace moldcell::e2e {
 
-// Starts `moldcell args...` in its own process group with stdout/stderr to `log`; returns its pid.
-inline pid_t spawn(const std::vector<std::string>& args, const std::filesystem::path& log) {
+// Starts `moldcell args...` in its own process group with stdout/stderr to `log` and stdin from
+// `input` (never the test runner's terminal); returns its pid.
+inline pid_t spawn(const std::vector<std::string>& args, const std::filesystem::path& log,
+                   const std::string& input = "/dev/null") {
   const pid_t pid = fork();
   if (pid == 0) {
     const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    const int in = ::open(input.c_str(), O_RDONLY);
+    dup2(in, 0);
     dup2(fd, 1);
     dup2(fd, 2);
     setpgid(0, 0);

@@ -1,7 +1,6 @@
 #include "host_sim_rig.hpp"
 
 #include <atomic>
-#include <cctype>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -50,10 +49,6 @@ bool host_command(const std::string& c) {
   return host_words.count(c.substr(0, c.find(' '))) > 0;
 }
 
-bool firmware_command(const std::string& c) {
-  return c.size() > 1 && (c[0] == 'G' || c[0] == 'M' || c[0] == 'T') && std::isdigit(static_cast<unsigned char>(c[1]));
-}
-
 std::vector<std::string> job_commands(const sim::PrintRecord& record) {
   std::vector<std::string> out;
   for (const auto& c : record.commands)
@@ -97,6 +92,7 @@ core::Result<std::unique_ptr<Rig>> start_rig(const RigOptions& o) {
   hp.transport.port = o.use_link ? rig->link : rig->sim->port_path();
   hp.profile = sp.printer;
   hp.protocol.comm_timeout_s = o.comm_timeout_s;
+  hp.protocol.send_ahead = o.send_ahead;
   hp.protocol.busy_timeout_s = o.busy_timeout_s;
   hp.protocol.temperature_interval_s = o.temperature_interval_s;
   hp.protocol.long_command_timeout_s = 30;

@@ -20,17 +20,14 @@ devices::GcodeCommands make_program(std::size_t n, bool heat = true);
 /// The host's own commands (M110, M115, M155, M113, M105, M73), which no job here contains.
 bool host_command(const std::string& c);
 
-/// A G, M or T code: what Marlin runs. Anything else in a record (a tail such as `E0.01570` or
-/// `55` cut by an RX flush, a line whose N was damaged: `n462 G1 ...`) was answered `Unknown
-/// command` and ran nothing.
-bool firmware_command(const std::string& c);
-
 /// The record's commands without the host's own.
 std::vector<std::string> job_commands(const sim::PrintRecord& record);
 
 struct RigOptions {
   std::string faults;             ///< sim fault spec
   bool advanced_ok = true;
+  /// Host: more than one line in flight (ADVANCED_OK, or character counting without it).
+  bool send_ahead = true;
   bool pace_baud = false;
   int baud = 250000;
   /// Simulated seconds per wall second: fast enough that motion never limits an unpaced test.

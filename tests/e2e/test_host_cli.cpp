@@ -9,6 +9,7 @@
 #include <csignal>
 #include <cstring>
 #include <fstream>
+#include <regex>
 #include <thread>
 
 #include <fcntl.h>
@@ -29,7 +30,6 @@
 #include "host_sim_rig.hpp"
 
 using namespace moldcell;
-using moldcell::e2e::firmware_command;
 using moldcell::e2e::host_command;
 using moldcell::e2e::slurp;
 using moldcell::e2e::spawn;
@@ -47,28 +47,29 @@ bool wait_for_file(const std::filesystem::path& p, double timeout_s) {
 }
 
 struct RecordFile {
-  std::vector<std::string> commands;  ///< host commands left out, and entries that are no command
-  std::uint64_t not_commands = 0;     ///< entries left out because they are no command (`55`, `n462 G1 ...`)
-  std::uint64_t unknown = 0;          ///< the simulator's count of `Unknown command` replies
+  std::vector<std::string> commands;  ///< what ran, host commands left out
+  /// Lines kept apart because they ran nothing: tails of lines an RX flush cut (`55` of `...*55`)
+  /// and lines whose N was damaged (`n462 G1 ...`), each answered `Unknown command`.
+  std::uint64_t not_commands = 0;
+  std::uint64_t unknown = 0;             ///< the simulator's count of `Unknown command` replies
+  std::uint64_t fragments_executed = 0;  ///< the simulator's count of cut tails that ran
 };
 
-/// A `--record` file. Entries that are no command at all are the tails of lines a line error's RX
-/// flush cut while they were on the wire (`55` of `...*55`), or a line whose N was damaged
-/// (`n462 G1 ...`): the firmware answered each with `Unknown command` and ran nothing.
+/// A `--record` file, read as it is: commands, fragments and unreadable lines apart.
 RecordFile read_record_file(const std::filesystem::path& p) {
   RecordFile r;
   std::ifstream in(p);
   std::string line;
   while (std::getline(in, line)) {
     const auto j = nlohmann::json::parse(line);
-    if (j.contains("summary")) r.unknown = j["summary"].value("unknown_commands", std::uint64_t{0});
+    if (j.contains("summary")) {
+      r.unknown = j["summary"].value("unknown_commands", std::uint64_t{0});
+      r.fragments_executed = j["summary"].value("fragments_executed", std::uint64_t{0});
+    }
+    if (j.contains("fragment") || j.contains("unreadable")) ++r.not_commands;
     if (!j.contains("cmd")) continue;
     const std::string c = j["cmd"].get<std::string>();
-    if (host_command(c)) continue;
-    if (firmware_command(c))
-      r.commands.push_back(c);
-    else
-      ++r.not_commands;
+    if (!host_command(c)) r.commands.push_back(c);
   }
   return r;
 }
@@ -187,6 +188,13 @@ TEST_CASE(
   REQUIRE(cmds.size() == program.commands.size());
   CHECK(cmds == program.commands);
   CHECK(file.not_commands <= file.unknown);  // each one was refused, none ran
+  CHECK(file.fragments_executed == 0);
+  // The resends and lost oks are routine: counted in the summary, not printed as warnings.
+  const std::string out = slurp(log);
+  std::smatch resends;
+  REQUIRE(std::regex_search(out, resends, std::regex("([0-9]+) resends? asked by the printer")));
+  CHECK(std::stoul(resends[1]) > 0);
+  CHECK(out.find("[warning]") == std::string::npos);
   WARN(fmt::format("20,000 lines through moldcell sim + print in {:.1f} s", wall_s));
 }
 
@@ -265,4 +273,129 @@ TEST_CASE(
   CHECK(std::equal(program.commands.end() - static_cast<std::ptrdiff_t>(program.commands.size() - resume),
                    program.commands.end(),
                    cmds.end() - static_cast<std::ptrdiff_t>(program.commands.size() - resume)));
+}
+
+namespace {
+
+/// A job that heats without waiting and extrudes at once: the firmware refuses the first move.
+std::string cold_start_job(int moves) {
+  std::string g = "M104 S200\nG28\nG90\nM83\nG1 Z0.3 F600\n";
+  for (int i = 0; i < moves; ++i)
+    g += fmt::format("G1 X{:.2f} Y{:.2f} E0.05 F1200\n", 20 + i % 100 + 0.01 * i, 20 + (i / 100) * 2.0);
+  return g;
+}
+
+/// The number after `--resume ` in `text` (-1 when there is none).
+long resume_index(const std::string& text) {
+  const auto at = text.rfind("--resume ");
+  return at == std::string::npos ? -1 : std::strtol(text.c_str() + at + 9, nullptr, 10);
+}
+
+bool wait_for_text(const std::filesystem::path& log, const std::string& text, double timeout_s) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (std::chrono::steady_clock::now() < end) {
+    if (slurp(log).find(text) != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+std::size_t count_of(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+}  // namespace
+
+TEST_CASE(
+    "a cold-extrusion pause says why; without a terminal the job stops resumable, and --resume reheats "
+    "and finishes it",
+    "[e2e][cli]") {
+  test::TempDir dir("moldcell-cli");
+  const auto link = dir.path / "printer.tty";
+  const auto record = dir.path / "record.jsonl";
+  const pid_t simulator = spawn({"sim", "--time-scale", "100", "--no-pace", "--no-reset-on-open", "--link",
+                                 link.string(), "--record", record.string()},
+                                dir.path / "sim.log");
+  REQUIRE(wait_for_file(link, 10));
+  const auto program = devices::parse_gcode_commands(cold_start_job(300));
+  const auto job = dir.write("job.gcode", cold_start_job(300));
+  const auto journal = dir.path / "print.sqlite";
+  const auto log1 = dir.path / "print1.log";
+  const int rc1 = wait_exit(
+      spawn({"print", job.string(), "--port", link.string(), "--journal", journal.string()}, log1), 60);
+  const std::string out1 = slurp(log1);
+  INFO(out1);
+  CHECK(rc1 == 130);  // stopped cleanly, interrupted
+  CHECK_THAT(out1, Catch::Contains("refused to extrude at line 6 of the job") &&
+                       Catch::Contains("the job's last target is 200 °C") &&
+                       Catch::Contains("stdin is not a terminal"));
+  const long k = resume_index(out1);
+  CHECK(k == 5);  // the first extruding move: it and everything after it ran dry
+  auto status = devices::read_workcell_status(journal, 0);
+  REQUIRE(status);
+  REQUIRE(status->jobs.size() == 1);
+  CHECK(status->jobs[0].state == devices::JournalJobState::Interrupted);
+  CHECK(static_cast<long>(status->jobs[0].next_index) == k);
+
+  const auto log2 = dir.path / "print2.log";
+  const int rc2 = wait_exit(spawn({"print", job.string(), "--port", link.string(), "--journal",
+                                   journal.string(), "--resume", std::to_string(k)},
+                                  log2),
+                            120);
+  const std::string out2 = slurp(log2);
+  INFO(out2);
+  CHECK(rc2 == 0);
+  CHECK(out2.find("refused to extrude") == std::string::npos);
+  ::kill(simulator, SIGTERM);
+  REQUIRE(wait_exit(simulator, 20) == 0);
+  const auto cmds = read_record_file(record).commands;
+  // The second print reheated (M109 to the job's target) before it sent command k again.
+  const auto reheat = std::find(cmds.rbegin(), cmds.rend(), "M109 S200");
+  REQUIRE(reheat != cmds.rend());
+  const auto tail = static_cast<std::ptrdiff_t>(program.commands.size()) - k;
+  REQUIRE(std::distance(cmds.rbegin(), reheat) >= tail);
+  CHECK(std::equal(program.commands.begin() + k, program.commands.end(), cmds.end() - tail));
+}
+
+TEST_CASE(
+    "at a terminal, Enter resumes a cold-extrusion pause: reheat to the job's target, the refused moves "
+    "again, the job completes",
+    "[e2e][cli]") {
+  test::TempDir dir("moldcell-cli");
+  const auto link = dir.path / "printer.tty";
+  const auto record = dir.path / "record.jsonl";
+  const pid_t simulator =
+      spawn({"sim", "--time-scale", "100", "--no-pace", "--link", link.string(), "--record", record.string()},
+            dir.path / "sim.log");
+  REQUIRE(wait_for_file(link, 10));
+  const auto program = devices::parse_gcode_commands(cold_start_job(300));
+  const auto job = dir.write("job.gcode", cold_start_job(300));
+  const SilentPrinter terminal;  // a pty: the print's stdin is its slave, the test types on the master
+  const auto log = dir.path / "print.log";
+  const pid_t print = spawn({"print", job.string(), "--port", link.string()}, log, terminal.port);
+  const bool prompted =
+      wait_for_text(log, "press Enter to reheat to 200 °C (M109) and resume from line 6", 60);
+  INFO(slurp(log));
+  REQUIRE(prompted);
+  REQUIRE(::write(terminal.master, "\n", 1) == 1);
+  const int rc = wait_exit(print, 120);
+  ::kill(simulator, SIGTERM);
+  REQUIRE(wait_exit(simulator, 20) == 0);
+  const std::string out = slurp(log);
+  INFO(out);
+  CHECK(rc == 0);
+  CHECK(count_of(out, "refused to extrude") == 1);
+  CHECK_THAT(out, Catch::Contains("reheating and resuming") && Catch::Contains("completed: "));
+  const auto cmds = read_record_file(record).commands;
+  const auto reheat = std::find(cmds.begin(), cmds.end(), "M109 S200");
+  REQUIRE(reheat != cmds.end());
+  // After the reheat: every command from the first refused one (index 5) to the end, in order.
+  const std::vector<std::string> after(reheat, cmds.end());
+  std::vector<std::string> job_after;
+  for (const auto& c : after)
+    if (c.rfind("G1 X", 0) == 0 && c.find(" E0.05 ") != std::string::npos) job_after.push_back(c);
+  const std::vector<std::string> expected(program.commands.begin() + 5, program.commands.end());
+  CHECK(job_after == expected);
 }

@@ -9,7 +9,6 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cctype>
 #include <chrono>
 #include <functional>
 #include <thread>
@@ -67,11 +66,12 @@ JobParams job_of(const GcodeCommands& program, std::size_t first = 0) {
   return j;
 }
 
-/// Streams `n` commands with `faults` and requires a completed job whose record equals the file.
-/// `summary` (optional) receives the simulator's totals (faults injected, drops, fragments).
-/// `fragments` (optional): fragments may run (they are handed back); without it none may.
-JobResult print_exactly(RigOptions options, std::size_t n = 3000, sim::SimSummary* summary = nullptr,
-                        std::vector<std::string>* fragments = nullptr) {
+/// Streams `n` commands with `faults` and requires a completed job whose record equals the file,
+/// command for command: the record holds what ran, and no fragment of a line cut by an RX flush
+/// ran (a tail that is no command, `66 Y87.813 E0.03329`, is answered `Unknown command` and kept
+/// apart in PrintRecord::fragments). `summary` (optional) receives the simulator's totals (faults
+/// injected, drops, fragments).
+JobResult print_exactly(RigOptions options, std::size_t n = 3000, sim::SimSummary* summary = nullptr) {
   auto rig = start_rig(options);
   REQUIRE(rig);
   const GcodeCommands program = make_program(n);
@@ -84,18 +84,7 @@ JobResult print_exactly(RigOptions options, std::size_t n = 3000, sim::SimSummar
   CHECK(log.contiguous);
   CHECK(log.last_progress.fraction == Approx(1.0));
   const sim::PrintRecord full = (*rig)->sim->record();
-  // Marlin 1.1 takes a line whose `N` was damaged on the wire (`n462 G1 ...`) as an unnumbered
-  // command and answers `Unknown command`: it runs nothing, and the line itself is re-sent.
-  std::vector<std::string> record;
-  std::uint64_t garbled = 0;
-  for (auto& c : job_commands(full)) {
-    if (moldcell::e2e::firmware_command(c))
-      record.push_back(std::move(c));
-    else
-      ++garbled;
-  }
-  CHECK(garbled <= full.summary.unknown_commands);
-  if (fragments) *fragments = full.fragments;
+  const std::vector<std::string> record = job_commands(full);
   std::size_t same = 0;
   while (same < record.size() && same < program.commands.size() && record[same] == program.commands[same])
     ++same;
@@ -104,7 +93,11 @@ JobResult print_exactly(RigOptions options, std::size_t n = 3000, sim::SimSummar
        << (same < record.size() ? record[same] : std::string("-")) << "'");
   REQUIRE(record.size() == program.commands.size());
   CHECK(record == program.commands);
-  if (!fragments) CHECK(full.fragments.empty());
+  CHECK(full.summary.fragments_executed == 0);
+  CHECK(full.summary.fragments_refused == full.fragments.size());
+  // Each line kept out of the record was refused by the firmware, none ran.
+  CHECK(full.summary.unreadable_lines == full.unreadable.size());
+  CHECK(full.fragments.size() + full.unreadable.size() <= full.summary.unknown_commands);
   if (summary) *summary = full.summary;
   return r;
 }
@@ -114,7 +107,15 @@ std::uint64_t injected(const sim::SimSummary& s, const std::string& kind) {
   return it == s.faults_injected.end() ? 0 : it->second;
 }
 
+/// One line in flight: plain oks and no character counting.
 RigOptions ping_pong(RigOptions o) {
+  o.advanced_ok = false;
+  o.send_ahead = false;
+  return o;
+}
+
+/// Plain oks, send-ahead by character counting.
+RigOptions char_counting(RigOptions o) {
   o.advanced_ok = false;
   return o;
 }
@@ -152,6 +153,21 @@ std::vector<FaultCase> fault_table() {
                }});
   t.push_back({"F1 corrupted bytes, ping-pong", ping_pong(with_faults("corrupt=0.0005")), 3000,
                [](R r, S) { CHECK(r.stats.resends_requested > 0); }});
+  t.push_back({"clean, character counting", char_counting({}), 3000, [](R r, S) {
+                 CHECK(r.stats.char_counting);
+                 CHECK(r.stats.max_lines_in_flight > 1);
+                 CHECK(r.stats.max_bytes_in_flight <= 128 - 1 - 8);
+               }});
+  t.push_back({"F1 corrupted bytes, character counting", char_counting(with_faults("corrupt=0.0005")), 3000,
+               [](R r, S s) {
+                 CHECK(injected(s, "corrupt") > 0);
+                 CHECK(r.stats.resends_requested > 0);
+                 CHECK(r.stats.max_lines_in_flight > 1);
+               }});
+  t.push_back({"F2 F3 lost lines, character counting", char_counting(with_faults("drop_line=0.005")), 3000,
+               [](R r, S) { CHECK(r.stats.resends_requested > 0); }});
+  t.push_back({"F11 F12 lost oks, character counting", quick_timeouts(char_counting(with_faults("lost_ok=0.002"))),
+               3000, [](R, S s) { CHECK(injected(s, "lost_ok") > 0); }});
   t.push_back({"F2 F3 lost lines with lines in flight", with_faults("drop_line=0.005"), 3000,
                [](R r, S) { CHECK(r.stats.resends_requested > 0); }});
   // Ping-pong: each loss costs an ok timeout (nothing follows the lost line).
@@ -289,45 +305,44 @@ TEST_CASE(
   CHECK(r.stats.resends_requested >= 8);
   CHECK(summary.fragments_executed == 0);
   CHECK(r.stats.timeouts == 0);
-  CHECK(summary.unknown_commands == 0);  // no M73 to a firmware without Cap:PROGRESS
+  // No M73 to a firmware without Cap:PROGRESS: the only unknown commands are cut tails and lines
+  // whose N was damaged, which ran nothing.
+  CHECK(summary.unknown_commands == summary.fragments_refused + summary.unreadable_lines);
 }
 
 TEST_CASE(
-    "marlin-1.1 paced like an 8-bit board: corrupted lines never leave an executed fragment, ping-pong or "
-    "send-ahead",
+    "marlin-1.1 paced like an 8-bit board: corrupted lines never leave an executed fragment, one line at a "
+    "time, counting characters or with ADVANCED_OK",
     "[e2e][fault][marlin-1.1]") {
-  for (bool advanced : {false, true}) {
-    INFO((advanced ? "ADVANCED_OK send-ahead" : "ping-pong"));
+  enum class Mode { PingPong, CharCounting, AdvancedOk };
+  for (Mode mode : {Mode::PingPong, Mode::CharCounting, Mode::AdvancedOk}) {
+    INFO((mode == Mode::PingPong       ? "ping-pong"
+          : mode == Mode::CharCounting ? "character counting"
+                                       : "ADVANCED_OK"));
     RigOptions o;
     auto dialect = sim::dialect_preset("marlin-1.1");
     REQUIRE(dialect);
     o.dialect = *dialect;
-    o.advanced_ok = advanced;
+    o.advanced_ok = mode == Mode::AdvancedOk;
+    o.send_ahead = mode != Mode::PingPong;
     o.pace_baud = true;
     o.baud = 250000;
     o.time_scale = 1000;
     o.temperature_interval_s = 0;
     o.faults = "corrupt=0.0003";  // per byte: about 1 line in 90
     sim::SimSummary summary;
-    std::vector<std::string> fragments;
-    const JobResult r = print_exactly(o, 700, &summary, &fragments);
+    const JobResult r = print_exactly(o, 700, &summary);
     CHECK(injected(summary, "corrupt") >= 3);
-    if (!advanced) {
+    CHECK(r.stats.char_counting == (mode == Mode::CharCounting));
+    if (mode == Mode::PingPong) {
       CHECK(r.stats.timeouts == 0);
-      CHECK(summary.fragments_executed == 0);  // one line in flight: nothing behind it to cut
+      CHECK(r.stats.max_lines_in_flight == 1);
+      CHECK(summary.fragments_refused == 0);  // one line in flight: nothing behind it to cut
     } else {
       // Send-ahead into a firmware that flushes on errors: a Resend: cut by a second flush can
       // only be recovered by the communication timeout (seen in about one run in ten).
       CHECK(r.stats.timeouts <= 1);
       CHECK(r.stats.max_lines_in_flight > 1);
-      // Lines already on the wire when a line error flushed the RX buffer arrive cut; their tails
-      // (`0.01650`) are unknown commands. No fragment may be a command that runs: the resent line
-      // goes out alone, after the bytes still on the wire, so no second flush cuts it.
-      for (const auto& f : fragments) {
-        INFO(f);
-        CHECK_FALSE(
-            (f.size() > 1 && (f[0] == 'G' || f[0] == 'M') && std::isdigit(static_cast<unsigned char>(f[1]))));
-      }
     }
   }
 }

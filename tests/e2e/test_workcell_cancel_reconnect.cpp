@@ -34,10 +34,12 @@ struct SimSpec {
 struct LiveCell {
   test::TempDir dir{"moldcell-cell"};
   std::vector<std::unique_ptr<sim::SimulatedPrinter>> sims;
-  devices::GcodeCommands program = e2e::make_program(2000);
+  devices::GcodeCommands program;
   devices::Workcell cell;
 
-  LiveCell(const std::vector<SimSpec>& printers, const std::vector<std::pair<std::string, std::string>>& jobs) {
+  LiveCell(const std::vector<SimSpec>& printers, const std::vector<std::pair<std::string, std::string>>& jobs,
+           devices::GcodeCommands part = e2e::make_program(2000))
+      : program(std::move(part)) {
     std::string gcode;
     for (const auto& c : program.commands) gcode += c + "\n";
     dir.write("part.gcode", gcode);
@@ -279,4 +281,119 @@ TEST_CASE(
   CHECK(std::equal(live.program.commands.begin(),
                    live.program.commands.begin() + static_cast<std::ptrdiff_t>(stopped.next_index),
                    first.begin()));
+}
+
+namespace {
+
+/// quick_params() with a journal whose `write` SQLite refuses (JournalParams::fail_write).
+devices::WorkcellRunParams failing_journal(const std::string& write) {
+  devices::WorkcellRunParams p = quick_params();
+  p.journal.fail_write = [write](std::string_view w) { return w == write; };
+  return p;
+}
+
+bool mentions(const std::vector<std::string>& errors, const std::string& text) {
+  return std::any_of(errors.begin(), errors.end(),
+                     [&](const std::string& e) { return e.find(text) != std::string::npos; });
+}
+
+}  // namespace
+
+TEST_CASE("a job the journal cannot start fails visibly and nothing of it reaches the printer",
+          "[e2e][workcell][journal]") {
+  LiveCell live({{"p1", ""}}, {{"a", "p1"}});
+  devices::WorkcellRunner runner(live.cell, failing_journal("start_job"));
+  core::CancelFlag never;
+  auto report = runner.run(never);
+  REQUIRE(report);
+  INFO(fmt::format("{} errors", report->errors.size()));
+  CHECK(mentions(report->errors, "job a was not started on p1"));
+  CHECK(mentions(report->errors, "readonly"));  // SQLite's own refusal, passed on
+  CHECK(live.record(0).empty());                // no job command was sent
+  CHECK(live.job("a").state == devices::JournalJobState::Queued);
+  CHECK(live.job("a").attempts == 0);
+}
+
+TEST_CASE(
+    "a job end the journal cannot record is reported, and a journal failure during the recovery that "
+    "follows still turns the heaters off",
+    "[e2e][workcell][journal]") {
+  LiveCell live({{"p1", ""}}, {{"a", "p1"}});
+  const std::size_t n = live.program.commands.size();
+  {
+    devices::WorkcellRunner runner(live.cell, failing_journal("finish_job"));
+    core::CancelFlag never;
+    auto report = runner.run(never);
+    REQUIRE(report);
+    CHECK(mentions(report->errors, "job a ended done"));
+    CHECK(mentions(report->errors, "the journal could not record it"));
+  }
+  CHECK(live.record(0) == live.program.commands);
+  // The end was not recorded: the journal still has the job streaming, as after a crash.
+  CHECK(live.job("a").state == devices::JournalJobState::Printing);
+  const auto heated = live.sims[0]->status();
+  REQUIRE(heated.hotend_target_c > 0);  // the job heats and leaves its heaters on
+  REQUIRE(heated.bed_target_c > 0);
+
+  // The next run probes the printer (it holds every command) but cannot record the position:
+  // it must not print on, and it must not leave the heaters on either.
+  {
+    devices::WorkcellRunner runner(live.cell, failing_journal("set_position"));
+    core::CancelFlag never;
+    auto report = runner.run(never);
+    REQUIRE(report);
+    CHECK(mentions(report->errors, "readonly"));
+  }
+  const auto rec = live.record(0);
+  REQUIRE(rec.size() > n);
+  CHECK(std::equal(live.program.commands.begin(), live.program.commands.end(), rec.begin()));
+  const std::vector<std::string> after(rec.begin() + static_cast<long>(n), rec.end());
+  CHECK(after == std::vector<std::string>{"M104 S0", "M140 S0", "M107", "M84"});
+  const auto st = live.sims[0]->status();
+  CHECK(st.hotend_target_c == 0);
+  CHECK(st.bed_target_c == 0);
+  const auto a = live.job("a");
+  CHECK(a.state == devices::JournalJobState::Cancelled);
+  CHECK_THAT(a.message, Catch::Contains("the journal could not record it"));
+}
+
+TEST_CASE("a cold extrusion in workcell run ends the job interrupted at the first refused move, and the next run "
+          "reheats and finishes it",
+          "[e2e][workcell]") {
+  std::string text = "M104 S200\nG28\nG90\nM83\nG1 Z0.3 F600\n";  // no M109: the first move is refused
+  for (int i = 0; i < 400; ++i) text += fmt::format("G1 X{:.2f} Y{:.2f} E0.05 F1200\n", 20 + i % 100 + 0.01 * i, 30.0);
+  LiveCell live({{"p1", ""}}, {{"a", "p1"}}, devices::parse_gcode_commands(text));
+  const std::size_t n = live.program.commands.size();
+  {
+    devices::WorkcellRunner runner(live.cell, quick_params());
+    core::CancelFlag never;
+    auto report = runner.run(never);
+    REQUIRE(report);
+    CHECK(report->errors.empty());
+    CHECK(report->interrupted == 1);
+  }
+  const auto a = live.job("a");
+  INFO(a.message);
+  CHECK(a.state == devices::JournalJobState::Interrupted);
+  CHECK(a.next_index == 5);  // the first extruding move: it and those after it ran dry
+  CHECK_THAT(a.message, Catch::Contains("refused to extrude at line 6") && Catch::Contains("target 200"));
+  const auto parked = live.sims[0]->status();
+  CHECK(parked.hotend_target_c == 0);  // parked with the heaters off, not left waiting hot
+  const std::size_t before = live.record(0).size();
+  {
+    devices::WorkcellRunner runner(live.cell, quick_params());
+    core::CancelFlag never;
+    auto report = runner.run(never);
+    REQUIRE(report);
+    CHECK(report->done == 1);
+  }
+  CHECK(live.job("a").state == devices::JournalJobState::Done);
+  const auto rec = live.record(0);
+  REQUIRE(rec.size() > before + (n - 5));
+  const std::vector<std::string> resumed(rec.begin() + static_cast<long>(before), rec.end());
+  // Reheated to the job's target before the refused move went again, then the rest in order.
+  const auto reheat = std::find(resumed.begin(), resumed.end(), "M109 S200");
+  REQUIRE(reheat != resumed.end());
+  CHECK(std::equal(live.program.commands.begin() + 5, live.program.commands.end(),
+                   rec.end() - static_cast<long>(n - 5)));
 }

@@ -163,6 +163,10 @@ TEST_CASE("marlin-1.1: after an RX flush the rest of a line on the wire runs unc
     CHECK(n3.compare(n3.size() - f.size(), f.size(), f) == 0);
     CHECK(std::count(lines.begin(), lines.end(), "echo:Unknown command: \"" + f + "\"") == 1);
     CHECK(sim.printer->status().position.x == 0);
+    // It ran nothing: kept apart from the commands, counted as refused.
+    CHECK(std::count(rec.commands.begin(), rec.commands.end(), f) == 0);
+    CHECK(rec.summary.fragments_refused == 1);
+    CHECK(rec.summary.fragments_executed == 0);
   }
   SECTION("marlin-2.1 refuses the same tail (checksum without line number)") {
     SimParams p = fast_params();

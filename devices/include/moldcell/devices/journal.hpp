@@ -24,6 +24,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
@@ -46,6 +47,14 @@ struct JournalParams {
   /// Take an exclusive advisory lock (flock on `<journal>.lock`) so that two controllers never
   /// drive the same workcell; readers (`workcell status`) pass false. Default true.
   bool exclusive = true;
+  /// Fault injection (tests): called with the name of each write before it runs ("add_job",
+  /// "start_job", "reserve", "flush", "finish_job", "set_position", "host_line",
+  /// "request_cancel", "log_event"; "flush" also for the background batches). When it returns
+  /// true the write runs with SQLite's `PRAGMA query_only` on, so SQLite itself refuses it
+  /// (SQLITE_READONLY) as it refuses a journal on a read-only or failing disk, and the write
+  /// returns Io. Called with the journal's lock held: it must not call the journal. Not a config
+  /// key. Default empty (no faults).
+  std::function<bool(std::string_view write)> fail_write;
 };
 void describe(JournalParams& p, core::FieldVisitor& v);
 

@@ -84,9 +84,15 @@ struct ProtocolParams {
   /// Firmware command queue depth (Marlin BUFSIZE): send-ahead keeps at most BUFSIZE-1 lines in
   /// flight. Range 1..64; default 4.
   int command_buffer_lines = 4;
-  /// Use send-ahead when the firmware answers with ADVANCED_OK (`ok N.. P.. B..`); otherwise, or
-  /// when false, exactly one line is in flight (ping-pong). Default true.
+  /// Send ahead: with ADVANCED_OK (`ok N.. P.. B..`) up to its B and BUFSIZE-1 lines; without it
+  /// (Marlin 1.1) by character counting, as Repetier-Host and Pronterface do: the bytes of the
+  /// unacknowledged lines stay below rx_buffer_bytes minus char_count_margin_bytes, and every ok
+  /// acknowledges the oldest line. false (or ADVANCED_OK counters that looked wrong): exactly one
+  /// line in flight (ping-pong). Default true.
   bool send_ahead = true;
+  /// Character counting: RX bytes kept free besides the 1 byte of the firmware's ring buffer,
+  /// for the lines the host writes without a credit (M108 on cancel). Range 0..1024; default 8.
+  int char_count_margin_bytes = 8;
   /// A `Resend:` not followed by an ok within this time gets a simulated ok (firmware dialect), s.
   /// Range 0.05..5; default 0.5.
   double resend_ok_timeout_s = 0.5;
@@ -181,8 +187,11 @@ class HostProtocol {
 
   /// Printing changes the timeout policy (M105 recovery, more consecutive timeouts allowed, `wait`).
   void set_printing(bool printing) { printing_ = printing; }
-  /// Whether the firmware answered with ADVANCED_OK and send-ahead is on.
-  bool send_ahead_active() const { return advanced_ok_ && params_.send_ahead; }
+  /// Whether more than one line may be in flight: ADVANCED_OK send-ahead or character counting.
+  bool send_ahead_active() const { return advanced_window() || char_counting(); }
+  /// Send-ahead by character counting: on, and the firmware offered no ADVANCED_OK (or its
+  /// counters looked wrong, which falls back to ping-pong instead).
+  bool char_counting() const { return params_.send_ahead && !advanced_ok_ && !advanced_ok_broken_; }
   /// Whether ok lines carried ADVANCED_OK fields (and the counters looked consistent).
   bool advanced_ok_seen() const { return advanced_ok_; }
   /// Nothing queued and nothing waiting for an ok.
@@ -214,7 +223,10 @@ class HostProtocol {
     bool is_m105;
   };
 
+  bool advanced_window() const { return advanced_ok_ && params_.send_ahead; }
   std::size_t line_limit() const;
+  std::size_t byte_limit() const;
+  void check_foreign_line(const Response& r, double now_s);
   void handle(const Response& r, double now_s);
   void handle_ok(const Response& r, double now_s);
   void handle_resend(std::uint64_t r, double now_s);
@@ -223,7 +235,7 @@ class HostProtocol {
   void ack_oldest();
   void push_in_flight(std::uint64_t line, std::size_t bytes, bool retransmission, double now_s);
   void fail(core::ErrorCode code, std::string message);
-  bool window_allows(std::size_t bytes) const;
+  bool window_allows(std::size_t bytes, bool probe = false) const;
   double ok_timeout_s() const;
   const HistoryEntry* history_at(std::uint64_t line) const;
 
@@ -254,6 +266,9 @@ class HostProtocol {
   std::uint64_t echoes_left_ = 0;      ///< duplicate Resend echoes still expected from the cascade
   bool error_since_resend_ = false;   ///< an Error: line arrived since the last accepted Resend
   bool last_error_line_number_ = false; ///< that error was a line-number error (a cascade echo)
+  /// Character counting: oks still to come for lines the firmware took that are not ours (the
+  /// tail of a line cut by an RX flush, answered `Unknown command` and then `ok`): not counted.
+  int foreign_oks_ = 0;
 
   // After an accepted Resend: one line in flight until the resent line is acknowledged, then one
   // more per acknowledgement up to the window (ramp_limit_ 0: no ramp).

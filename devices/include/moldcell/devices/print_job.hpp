@@ -93,6 +93,17 @@ struct JobProgress {
   std::size_t total = 0;         ///< commands in the program
 };
 
+/// The firmware refused to extrude (`cold extrusion prevented`) and the session paused the job.
+struct ColdExtrusion {
+  /// The first command refused (index into program.commands) and its 1-based file line: the
+  /// true resume point, since the moves from it on ran without extruding.
+  std::size_t index = 0;
+  std::uint32_t source_line = 0;
+  double hotend_c = 0;       ///< the hot end's temperature when it was refused, °C
+  double job_target_c = 0;   ///< the job's last hot-end target (M104/M109) before it, °C; 0: none
+  double min_extrude_c = 0;  ///< the profile's minimum extrusion temperature, °C
+};
+
 /// Receives events from stream(), on the thread that called stream(). Keep callbacks short: they
 /// run inside the I/O loop. Defaults do nothing.
 class JobObserver {
@@ -112,6 +123,11 @@ class JobObserver {
   /// The firmware warned about the job and the session acted (`cold extrusion prevented`: the job
   /// is paused; a meaning-changing command it does not know: the job stops). `text` says why.
   virtual void on_warning(std::string_view text) { (void)text; }
+  /// The job is pausing because the firmware refused to extrude (after on_warning says why).
+  /// PrinterSession::resume() then reheats to the job's target (M109), returns to where the
+  /// refused command started and sends the job again from it; cancel() stops the job with
+  /// JobResult::executed_index at that command.
+  virtual void on_cold_extrusion(const ColdExtrusion& cold) { (void)cold; }
   /// The session numbered a line of its own between job commands (a temperature poll, the M105
   /// of an ok timeout, M73, a pause or cancel script line) as wire line `line_number`. Called
   /// just before its bytes are written, so a record kept here (the workcell journal, which maps
@@ -137,7 +153,9 @@ struct JobStats {
   std::uint64_t errors_reported = 0;   ///< `Error:`/`!!` lines seen
   std::size_t max_lines_in_flight = 0; ///< the largest number of unacknowledged lines on the wire
   std::size_t max_bytes_in_flight = 0; ///< the largest number of unacknowledged bytes on the wire
-  bool send_ahead = false;             ///< ADVANCED_OK send-ahead was in use at the end
+  std::uint64_t foreign_oks = 0;       ///< oks of lines not ours (RX-flush fragments), not counted
+  bool send_ahead = false;             ///< send-ahead (ADVANCED_OK or character counting) at the end
+  bool char_counting = false;          ///< that send-ahead counted characters (no ADVANCED_OK)
 };
 
 /// A job command the firmware answered with `Unknown command`.
@@ -157,7 +175,9 @@ struct JobResult {
   /// Commands [first_index, executed_index) are known to have run: next_index minus what the
   /// firmware may still have held unexecuted when the job stopped (its command queue, BUFSIZE,
   /// plus its planner's blocks, from the profile). The index to resume from after a failure. Equal
-  /// to next_index for a completed or cancelled job (the firmware ran what it had).
+  /// to next_index for a completed or cancelled job (the firmware ran what it had), except for a
+  /// job stopped while paused for a cold extrusion: its first refused command (the moves from it
+  /// on ran without extruding).
   std::size_t executed_index = 0;
   /// Job commands the firmware did not know (each `Unknown command` reply), in order; the total
   /// is unknown_command_count (the list keeps the first 100).
@@ -165,6 +185,9 @@ struct JobResult {
   std::size_t unknown_command_count = 0;
   /// `cold extrusion prevented` warnings the firmware sent.
   std::size_t cold_extrusion_warnings = 0;
+  /// The job was stopped while paused for a cold extrusion (executed_index is its first refused
+  /// command).
+  bool stopped_cold = false;
   /// Why the job failed or was cancelled (Device, Timeout, Cancelled, ...); empty when Completed.
   std::optional<core::Error> error;
   /// Streaming time, pauses excluded, s.

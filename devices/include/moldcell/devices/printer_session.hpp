@@ -96,7 +96,10 @@ class PrinterSession {
   /// Thread-safe requests, acted on by the I/O loop of stream() within milliseconds.
   /// pause: stop sending job lines, drain, retract, lift, park (heaters per params).
   void pause();
-  /// resume: heaters back (if turned off), return to the pause position, continue the job.
+  /// resume: heaters back (if turned off), return to the pause position, continue the job. After
+  /// a cold-extrusion pause: reheat to the job's last hot-end target (M109), return to where the
+  /// first refused command started and send the job again from it (those lines are the
+  /// session's own: JobObserver::on_host_line, not acknowledged again).
   void resume();
   /// cancel: stop sending job lines, drain, heaters and fan off, lift, park, motors off.
   void cancel();

@@ -62,6 +62,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -246,6 +247,9 @@ struct WorkcellReport {
   /// Problems the journal may not show because it could not be written (a job it could not
   /// start, an end it could not record); WorkcellRunner::run only. Non-empty: the run failed.
   std::vector<std::string> errors;
+  /// The protocol counts of each job streamed by this run (its last stream): resends the printer
+  /// asked for, lost oks recovered, ... (WorkcellRunner::run only; they are logged, not warned).
+  std::map<std::string, JobStats> job_stats;
   /// The latest journal events, oldest first (read_workcell_status only).
   std::vector<JournalEvent> events;
   double elapsed_s = 0;

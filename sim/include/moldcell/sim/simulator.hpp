@@ -278,9 +278,15 @@ struct SimSummary {
   std::uint64_t clamped_moves = 0;  ///< moves clipped to the bed by software endstops
   /// RX flushes (line errors) that cut a line in the middle: the rest of it arrives as a fragment.
   std::uint64_t rx_flushes = 0;
-  /// Fragments (the tail of a line cut by an RX flush) taken for execution, unchecked; each is
-  /// in PrintRecord::fragments (and in commands, because it ran).
+  /// Fragments (the tail of a line cut by an RX flush) taken for execution, unchecked, that
+  /// start with a command word and ran; each is in PrintRecord::fragments and in commands.
   std::uint64_t fragments_executed = 0;
+  /// Fragments without a command word (`66 Y87.813 E0.03329`), answered `Unknown command`: they
+  /// ran nothing, and are in PrintRecord::fragments only, not in commands.
+  std::uint64_t fragments_refused = 0;
+  /// Other unnumbered lines without a command word (PrintRecord::unreadable), answered `Unknown
+  /// command`.
+  std::uint64_t unreadable_lines = 0;
   std::map<std::string, std::uint64_t> faults_injected;  ///< by FaultKind name
   double print_time_s = 0;   ///< motion + dwell + homing + heating/user waits, simulated s
   double motion_time_s = 0;  ///< sum of the executed planner blocks' trapezoid durations, s
@@ -301,18 +307,25 @@ struct PrintRecord {
   /// discards what had not run yet), in order, exactly as
   /// the host sent it minus the `N<n> ` prefix and `*checksum`, comments stripped and whitespace
   /// trimmed; M110 and host-injected commands (M105 polls) included. Each accepted line appears
-  /// exactly once, whatever resends, duplicates and faults happened.
+  /// exactly once, whatever resends, duplicates and faults happened. An unnumbered line without
+  /// a command word ran nothing and is not here (it is in fragments or unreadable).
   std::vector<std::string> commands;
-  /// Every fragment executed (the tail of a line cut by an RX flush, arriving without its
-  /// `N<n>` and run unchecked, e.g. `66 Y87.813 E0.03329` or a `G1 ...` that moves), in order,
-  /// as taken for execution. A correct host makes this empty.
+  /// Every fragment taken (the tail of a line cut by an RX flush, arriving without its `N<n>` and
+  /// taken unchecked), in order: one with a command word (`G1 X20 Y30`, which moves) ran and is in
+  /// commands too (SimSummary::fragments_executed); one without (`66 Y87.813 E0.03329`) was
+  /// answered `Unknown command` and ran nothing (SimSummary::fragments_refused). A correct host
+  /// against marlin-1.1 sends so that none ran; against marlin-2.1 this stays empty.
   std::vector<std::string> fragments;
+  /// Other unnumbered lines without a command word, answered `Unknown command` (a line whose
+  /// `N` was damaged on the wire: `n462 G1 ...`; the line itself is re-sent), in order.
+  std::vector<std::string> unreadable;
   /// Every extruding move (positive filament, nonzero XYZ length), in execution order.
   std::vector<ExtrusionMove> moves;
   SimSummary summary;
 };
 
-/// Writes a record as JSON lines: one `{"cmd": "..."}` per command, one
+/// Writes a record as JSON lines: one `{"cmd": "..."}` per command, one `{"fragment": "..."}`
+/// per fragment, one `{"unreadable": "..."}` per unreadable line, one
 /// `{"move": [x0,y0,z0,x1,y1,z1], "e": mm, "f": mm/s, "z": mm}` per extruding move, then one
 /// `{"summary": {...}}` line. Errors: Io.
 core::Result<void> write_record(const PrintRecord& record, const std::filesystem::path& path);
