@@ -69,8 +69,10 @@ void print_event(const devices::UsbEvent& e, const devices::BoardTable& table) {
 }
 
 int run_discover(const DiscoverOptions& opts) {
-  auto table = devices::BoardTable::load(find_boards(opts.boards));
+  const auto boards = find_boards(opts.boards);
+  auto table = devices::BoardTable::load(boards);
   if (!table) return report(table.error());
+  if (verbose()) std::cerr << "moldcell: boards from " << boards.string() << '\n';
   auto ports = devices::list_serial_ports();
   if (!ports) return report(ports.error());
   const auto found = devices::match_boards(*ports, *table);
@@ -149,13 +151,14 @@ int run_discover(const DiscoverOptions& opts) {
   std::cerr << "watching USB arrivals and removals; Ctrl-C stops\n";
   TerminalProgress interrupt;  // only for its SIGINT flag
   while (!interrupt.cancelled()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  return Ok;
+  return Interrupted;
 }
 
 void add_discover_command(CLI::App& root, Runner& chosen) {
   auto opts = std::make_shared<DiscoverOptions>();
   auto* cmd = root.add_subcommand("discover", "List serial ports and USB printer boards; watch hot-plug events");
-  cmd->add_option("--boards", opts->boards, "Known-boards table (default: configs/boards.json)");
+  cmd->add_option("--boards", opts->boards, "Known-boards table (default: configs/boards.json)")
+      ->check(input_file());
   cmd->add_flag("--watch", opts->watch, "Keep running and report USB arrivals and removals until Ctrl-C");
   cmd->add_flag("--json", opts->json, "Print the listing as JSON");
   cmd->callback([&chosen, opts] { chosen = [opts] { return run_discover(*opts); }; });

@@ -1,6 +1,9 @@
 // moldcell inspect FILE [--json]: the validation report and verdict.
 
+#include <chrono>
 #include <iostream>
+
+#include <fmt/format.h>
 
 #include <moldcell/core/mesh_io.hpp>
 #include <moldcell/core/validate.hpp>
@@ -18,8 +21,14 @@ struct InspectOptions {
 
 int run_inspect(const InspectOptions& opt) {
   TerminalProgress progress;
+  const auto start = std::chrono::steady_clock::now();
   auto read = core::read_mesh(opt.input);
   if (!read) return report(read.error());
+  if (verbose())
+    std::cerr << fmt::format("moldcell: read {}: {}{}, {} triangles in {:.2f} s\n", opt.input,
+                             core::to_string(read->format), read->gzipped ? " (gzip)" : "",
+                             read->mesh.triangles.size(),
+                             std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   core::ValidateParams params;
   params.check_self_intersections = !opt.no_self_intersections;
   auto rep = core::validate(read->mesh, params, &progress);

@@ -78,18 +78,19 @@ int run_plan(const PlanOptions& opt) {
   // The output folder is checked before any planning: it may exist (as a folder) or be created
   // in a writable folder.
   const std::filesystem::path dir(opt.output_dir);
+  if (auto c = core::check_output_folder(dir); !c) return report(c.error());
+  std::error_code exists_ec;
+  if (std::filesystem::is_directory(dir, exists_ec))
+    for (const char* name : {"plan.json", "cut_layout.ply", "volume.vtu"})
+      if (auto c = core::check_output_path(dir / name); !c) return report(c.error());
+  if (auto c = core::check_input_file(opt.input); !c) return report(c.error());
   {
     std::error_code ec;
-    const auto status = std::filesystem::status(dir, ec);
-    if (std::filesystem::exists(status) && !std::filesystem::is_directory(status))
-      return report({core::ErrorCode::InvalidArgument, fmt::format("{}: exists and is not a folder", dir.string())});
-    if (!std::filesystem::exists(status)) {
-      std::filesystem::create_directories(dir, ec);
-      if (ec) return report({core::ErrorCode::InvalidArgument, fmt::format("cannot create {}: {}", dir.string(), ec.message())});
-    }
-    if (auto c = core::check_output_path(dir / "plan.json"); !c) return report(c.error());
+    std::filesystem::create_directories(dir, ec);
+    if (ec)
+      return report({core::ErrorCode::InvalidArgument,
+                     fmt::format("{}: cannot create the folder: {}", dir.string(), ec.message())});
   }
-  if (auto c = core::check_input_file(opt.input); !c) return report(c.error());
   auto read = core::read_mesh(opt.input);
   if (!read) return report(read.error());
   core::Mesh model = std::move(read->mesh);
@@ -124,7 +125,16 @@ int run_plan(const PlanOptions& opt) {
     json["mold"] = planner::mold_report(*design);
     json["printer"] = printer.name;
   }
-  // The plan.json goes last: it is the index of a complete output folder.
+  // The plan.json goes last: it is the index of a complete output folder. A previous run's is
+  // removed first, so that a write failing part way never leaves an index beside files it does
+  // not describe (each file itself is complete or absent: every write is atomic).
+  {
+    std::error_code ec;
+    std::filesystem::remove(dir / "plan.json", ec);
+    if (ec)
+      return report({core::ErrorCode::Io,
+                     fmt::format("{}: cannot replace it: {}", (dir / "plan.json").string(), ec.message())});
+  }
   if (auto w = planner::write_cut_layout_ply(dir / "cut_layout.ply", layout->membranes); !w) return report(w.error());
   if (auto w = planner::write_volume_vtu(dir / "volume.vtu", layout->volume.volume, layout->labels, &layout->cuts); !w)
     return report(w.error());
@@ -134,41 +144,70 @@ int run_plan(const PlanOptions& opt) {
 
   const auto& q = layout->quality;
   const auto& d = layout->directions;
+  const auto& topo = q.topology;
   double total = 0;
   for (const auto& t : layout->times) total += t.seconds;
-  std::cout << fmt::format("directions    d1 ({:.3f}, {:.3f}, {:.3f})  d2 ({:.3f}, {:.3f}, {:.3f})  hidden {:.2f}%\n",
-                           d.d1.x, d.d1.y, d.d1.z, d.d2.x, d.d2.y, d.d2.z, 100 * d.hidden_fraction_pair);
-  std::cout << fmt::format("volume        {} points, {} tets\n", layout->volume.volume.points.size(),
-                           layout->volume.volume.tets.size());
-  std::cout << fmt::format("membranes     {} parting + {} additional edges, {} patches, area {:.2f} x object\n",
-                           layout->parting_edges, layout->additional_edges, q.membrane_patches,
-                           q.membrane_area_ratio);
-  const auto& c = layout->completion;
-  if (params.completion.enabled)
+  // The user's words first; the paper's (M, crumbs, additional edges, off the shell) under -v
+  // and in plan.json (README "Glossary").
+  std::cout << fmt::format(
+      "opens along   ({:.3f}, {:.3f}, {:.3f}) and ({:.3f}, {:.3f}, {:.3f}); {:.2f}% of the "
+      "surface is seen from neither\n",
+      d.d1.x, d.d1.y, d.d1.z, d.d2.x, d.d2.y, d.d2.z, 100 * d.hidden_fraction_pair);
+  std::cout << fmt::format(
+      "cuts          {} through the silicone, membrane area {:.2f} × the model's surface\n",
+      count(q.membrane_patches, "cut"), q.membrane_area_ratio);
+  std::vector<std::string> problems;
+  if (topo.pieces_with_handles)
+    problems.push_back(count(topo.pieces_with_handles, "piece") + " with a handle");
+  if (topo.pieces_with_voids) problems.push_back(count(topo.pieces_with_voids, "piece") + " around a hollow");
+  if (topo.pieces_off_shell)
+    problems.push_back(count(topo.pieces_off_shell, "piece") + " not held by the shell");
+  std::cout << fmt::format("pieces        {}: {}\n",
+                           count(topo.pieces.size() - topo.crumbs, "silicone piece"),
+                           topo.all_balls() ? "each comes off the model whole"
+                                            : fmt::format("NOT demoldable ({})", fmt::join(problems, ", ")));
+  if (verbose()) {
     std::cout << fmt::format(
-        "completion    {} of {} additional edges pruned ({} tiny patches), {} floating pieces merged{}, "
-        "{} handles cut with {} edges\n",
-        c.pruned_edges, c.paper_edges, c.pruned_patches, c.merged_pieces,
-        c.unmerged_floating_pieces ? fmt::format(" ({} enclosed by the parting surface stay)", c.unmerged_floating_pieces)
-                                   : std::string(),
-        c.handles, c.completion_edges);
-  std::cout << fmt::format("pieces        {} + {} crumbs ({} with handles, {} with voids, {} off the shell): {}\n",
-                           q.topology.pieces.size() - q.topology.crumbs, q.topology.crumbs,
-                           q.topology.pieces_with_handles, q.topology.pieces_with_voids, q.topology.pieces_off_shell,
-                           q.topology.all_balls() ? "every piece is a topological ball" : "NOT demoldable");
-  std::cout << fmt::format("angle at M    median {:.1f} deg", q.median_angle_deg);
-  if (q.median_angle_unweighted_deg >= 0)
-    std::cout << fmt::format(" (unweighted paths: {:.1f} deg)", q.median_angle_unweighted_deg);
-  std::cout << '\n';
+        "directions    d1 ({:.3f}, {:.3f}, {:.3f})  d2 ({:.3f}, {:.3f}, {:.3f})  hidden {:.2f}%\n", d.d1.x,
+        d.d1.y, d.d1.z, d.d2.x, d.d2.y, d.d2.z, 100 * d.hidden_fraction_pair);
+    std::cout << fmt::format("volume        {} points, {} tets\n", layout->volume.volume.points.size(),
+                             layout->volume.volume.tets.size());
+    std::cout << fmt::format(
+        "membranes     {} parting + {} additional edges, {}, area {:.2f} x M ({:.0f} mm²)\n",
+        layout->parting_edges, layout->additional_edges, count(q.membrane_patches, "patch"),
+        q.membrane_area_ratio, q.membrane_area_mm2);
+    const auto& c = layout->completion;
+    if (params.completion.enabled)
+      std::cout << fmt::format(
+          "completion    {} of {} additional edges pruned ({}), {} merged{}, {} cut with {}\n",
+          c.pruned_edges, c.paper_edges, count(c.pruned_patches, "tiny patch"),
+          count(c.merged_pieces, "floating piece"),
+          c.unmerged_floating_pieces
+              ? fmt::format(" ({} enclosed by the parting surface stay)", c.unmerged_floating_pieces)
+              : std::string(),
+          count(c.handles, "handle"), count(c.completion_edges, "edge"));
+    std::cout << fmt::format("pieces        {} + {} ({} with handles, {} with voids, {} off the shell): {}\n",
+                             topo.pieces.size() - topo.crumbs, count(topo.crumbs, "crumb"),
+                             topo.pieces_with_handles, topo.pieces_with_voids, topo.pieces_off_shell,
+                             topo.all_balls() ? "every piece is a topological ball" : "NOT demoldable");
+    std::cout << fmt::format("angle at M    median {:.1f} deg", q.median_angle_deg);
+    if (q.median_angle_unweighted_deg >= 0)
+      std::cout << fmt::format(" (unweighted paths: {:.1f} deg)", q.median_angle_unweighted_deg);
+    std::cout << '\n';
+  } else {
+    std::cout << fmt::format("angle         the cuts meet the model at {:.0f}° (median; 90° is square)\n",
+                             q.median_angle_deg);
+  }
   if (design) {
     const auto& s = design->solids;
     const auto& r = s.resin;
     std::cout << fmt::format("mold          voxels {:.3g} mm; shells lift along ±({:.3f}, {:.3f}, {:.3f})\n", s.voxel_mm,
                              s.lift_axis.x, s.lift_axis.y, s.lift_axis.z);
-    std::cout << fmt::format("resin pour    up ({:.3f}, {:.3f}, {:.3f}), tilt {:.0f}°: trapped-air score {:.1f} mm² "
-                             "(+Z: {:.1f} mm²), {} vents\n",
-                             r.direction.x, r.direction.y, r.direction.z, r.tilt_deg, r.score_mm2,
-                             s.resin_score_plus_z_mm2, r.traps.size());
+    std::cout << fmt::format(
+        "resin pour    up ({:.3f}, {:.3f}, {:.3f}), tilt {:.0f}°: trapped-air score {:.1f} mm² "
+        "(+Z: {:.1f} mm²), {}\n",
+        r.direction.x, r.direction.y, r.direction.z, r.tilt_deg, r.score_mm2, s.resin_score_plus_z_mm2,
+        count(r.traps.size(), "vent"));
     for (int k = 0; k < 2; ++k)
       std::cout << fmt::format("silicone {}    {:.1f} mL = {:.1f} g ({:.1f} g A + {:.1f} g B), {} mix\n", k + 1,
                                design->silicone[k].volume_ml, design->silicone[k].mass_g, design->silicone[k].part_a_g,

@@ -5,12 +5,15 @@
 #include <atomic>
 #include <chrono>
 #include <csignal>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 #include <optional>
 #include <thread>
 
 #include <fmt/format.h>
+#include <poll.h>
+#include <unistd.h>
 
 #include <moldcell/core/log.hpp>
 #include <moldcell/core/profiles.hpp>
@@ -53,7 +56,7 @@ extern "C" void on_print_stop_signal(int) {
 /// Draws the bar and remembers the last progress for the summary.
 class CliObserver final : public devices::JobObserver {
  public:
-  explicit CliObserver(TerminalProgress& bar) : bar_(bar) {}
+  CliObserver(TerminalProgress& bar, std::string job) : bar_(bar), job_name_(std::move(job)) {}
   void on_warning(std::string_view text) override {
     bar_.finish();
     std::cerr << "moldcell: " << text << '\n';
@@ -62,14 +65,42 @@ class CliObserver final : public devices::JobObserver {
     last = p;
     bar_.update("print", p.fraction);
   }
+  void on_cold_extrusion(const devices::ColdExtrusion& cold) override { cold_ = cold; }
   void on_state(devices::SessionState s) override {
+    if (s == devices::SessionState::Resuming) cold_.reset();
     if (s == devices::SessionState::Paused || s == devices::SessionState::Cancelling)
-      core::logger("devices")->warn("printer {}", devices::to_string(s));
-    if (s == devices::SessionState::Paused)
+      core::logger("devices")->info("printer {}", devices::to_string(s));
+    if (s != devices::SessionState::Paused) return;
+    if (!cold_) {
       std::cerr
           << "moldcell: the job is paused (parked, heaters kept); Ctrl-C stops it, and the summary gives "
              "the index to resume from\n";
+      return;
+    }
+    // As OctoPrint does: say how to go on. At a terminal Enter reheats and resumes; otherwise
+    // nobody can answer, so the job stops cleanly, resumable.
+    const double target = cold_->job_target_c > 0 ? cold_->job_target_c : 0;
+    if (isatty(STDIN_FILENO)) {
+      std::cerr << fmt::format(
+          "moldcell: press Enter to reheat{} and resume from line {} (command {}), or Ctrl-C to stop\n",
+          target > 0 ? fmt::format(" to {:.0f} °C (M109)", target) : std::string(), cold_->source_line,
+          cold_->index);
+      awaiting_enter_ = true;
+    } else {
+      std::cerr << fmt::format(
+          "moldcell: stdin is not a terminal, so the job stops here (parked, heaters off); resume it "
+          "with: moldcell print {} --resume {}\n",
+          job_name_, cold_->index);
+      stop_requested_ = true;
+    }
   }
+  /// Enter was pressed at a cold-extrusion pause.
+  void resumed() {
+    awaiting_enter_ = false;
+    std::cerr << "moldcell: reheating and resuming\n";
+  }
+  bool awaiting_enter() const { return awaiting_enter_.load(); }
+  bool stop_requested() const { return stop_requested_.load(); }
   devices::JobProgress last;
 
   /// Crash-safe resume point (--journal): every acknowledgement goes to the journal (committed in
@@ -107,6 +138,10 @@ class CliObserver final : public devices::JobObserver {
     session_->cancel();  // no durable record, no further line: stopped cleanly
   }
   TerminalProgress& bar_;
+  std::string job_name_;
+  std::optional<devices::ColdExtrusion> cold_;  // the stream thread only
+  std::atomic<bool> awaiting_enter_{false};
+  std::atomic<bool> stop_requested_{false};
   devices::Journal* journal_ = nullptr;
   std::string job_;
   std::size_t reserved_ = 0;
@@ -207,12 +242,15 @@ int run_print(const PrintOptions& opt) {
   auto session = devices::PrinterSession::open(params);
   if (!session) return report(session.error());
   const auto fw = (*session)->firmware();
-  std::cerr << fmt::format("connected to {} on {} ({} baud{})\n", fw.firmware_name.empty() ? "a printer" : fw.firmware_name,
+  std::cerr << fmt::format("connected to {} on {} ({} baud{})\n",
+                           fw.firmware_name.empty() ? "a printer" : fw.firmware_name,
                            opt.sim ? "a simulated printer" : opt.port, profile.baud,
-                           fw.advanced_ok && !opt.no_send_ahead ? ", send-ahead" : "");
+                           opt.no_send_ahead ? ""
+                           : fw.advanced_ok  ? ", send-ahead"
+                                             : ", send-ahead by character counting");
 
   TerminalProgress bar;
-  CliObserver observer(bar);
+  CliObserver observer(bar, opt.job);
   devices::JobParams job;
   job.program = std::move(*program);
   job.first_line = first_line;
@@ -235,11 +273,28 @@ int run_print(const PrintOptions& opt) {
   }
   std::thread watcher([&] {
     while (!done.load()) {
-      if (bar.cancelled() || g_stop_signal.load()) {
+      if (bar.cancelled() || g_stop_signal.load() || observer.stop_requested()) {
         s->cancel();
         return;
       }
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      if (!observer.awaiting_enter()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        continue;
+      }
+      // A cold-extrusion pause at a terminal: a line on stdin resumes, its end stops.
+      pollfd in{STDIN_FILENO, POLLIN, 0};
+      if (::poll(&in, 1, 100) <= 0) continue;
+      char buf[256];
+      const ssize_t n = ::read(STDIN_FILENO, buf, sizeof buf);
+      if (n <= 0) {
+        s->cancel();
+        return;
+      }
+      if (std::memchr(buf, '\n', static_cast<std::size_t>(n)) ||
+          std::memchr(buf, '\r', static_cast<std::size_t>(n))) {
+        observer.resumed();
+        s->resume();
+      }
     }
   });
   const devices::JobResult result = s->stream(job, observer);
@@ -268,9 +323,11 @@ int run_print(const PrintOptions& opt) {
   const double rate = result.elapsed_s > 0 ? static_cast<double>(result.acknowledged()) / result.elapsed_s : 0;
   std::cout << fmt::format(
       "{}: {} of {} commands acknowledged, the first {} known to have run (resume index {}), "
-      "{:.1f} s, {:.0f} lines/s, {} resends, {} timeouts\n",
+      "{:.1f} s, {:.0f} lines/s, {} resend{} asked by the printer, {} lost ok{} recovered\n",
       devices::to_string(result.state), result.next_index, job.program.commands.size(), result.executed_index,
-      result.executed_index, result.elapsed_s, rate, result.stats.resends_requested, result.stats.timeouts);
+      result.executed_index, result.elapsed_s, rate, result.stats.resends_requested,
+      result.stats.resends_requested == 1 ? "" : "s", result.stats.timeouts,
+      result.stats.timeouts == 1 ? "" : "s");
   if (result.unknown_command_count > 0) {
     std::cout << fmt::format("the firmware did not know {} command{}:\n", result.unknown_command_count,
                              result.unknown_command_count == 1 ? "" : "s");
@@ -294,30 +351,41 @@ int run_print(const PrintOptions& opt) {
 void add_print_command(CLI::App& root, Runner& chosen) {
   auto opt = std::make_shared<PrintOptions>();
   auto* cmd = root.add_subcommand("print", "Stream a G-code file to one printer (or a simulated one)");
-  cmd->add_option("job", opt->job, "G-code file")->required()->check(CLI::ExistingFile);
-  cmd->add_option("--port", opt->port, "Serial device, pty, /dev/serial/by-id/... or tcp://host:port");
+  cmd->add_option("job", opt->job, "G-code file")->required()->check(input_file());
+  cmd->add_option("--port", opt->port, "Serial device, pty, /dev/serial/by-id/... or tcp://host:port")
+      ->check(port_spec());
   cmd->add_flag("--sim", opt->sim, "Print to an in-process simulated printer");
-  cmd->add_option("--profile", opt->profile, "Printer profile JSON (baud, buffers, bed)");
-  cmd->add_option("--baud", opt->baud, "Baud rate (overrides the profile)");
+  cmd->add_option("--profile", opt->profile, "Printer profile JSON (baud, buffers, bed)")
+      ->check(input_file());
+  cmd->add_option("--baud", opt->baud, "Baud rate (overrides the profile)")->check(CLI::Range(1200, 4000000));
   cmd->add_option("--first-line", opt->first_line,
-                  "0-based index of the first command to send, nothing before it");
+                  "0-based index of the first command to send, nothing before it")
+      ->check(whole_at_least(0));
   cmd->add_option(
-      "--resume", opt->resume,
-      "Resume a stopped print at this command index (the summary's resume index): reheat, home X Y, "
-      "return, restore modes, continue");
+         "--resume", opt->resume,
+         "Resume a stopped print at this command index (the summary's resume index): reheat, home X Y, "
+         "return, restore modes, continue")
+      ->check(whole_at_least(0));
   cmd->add_option("--transcript", opt->transcript,
-                  "Append every line sent and received to this file (flushed per line)");
+                  "Append every line sent and received to this file (flushed per line)")
+      ->check(output_file());
   cmd->add_option(
-      "--journal", opt->journal,
-      "Crash-safe resume point in this journal (SQLite, as `workcell run` keeps): a job a killed print "
-      "left unfinished is not printed again from the start");
-  cmd->add_flag("--no-send-ahead", opt->no_send_ahead, "One line in flight even when ADVANCED_OK is offered");
-  cmd->add_option("--comm-timeout", opt->comm_timeout_s, "Seconds without an ok before M105 recovery (default 30)");
+         "--journal", opt->journal,
+         "Crash-safe resume point in this journal (SQLite, as `workcell run` keeps): a job a killed print "
+         "left unfinished is not printed again from the start")
+      ->check(output_file());
+  cmd->add_flag("--no-send-ahead", opt->no_send_ahead,
+                "One line in flight (no ADVANCED_OK send-ahead, no character counting)");
+  cmd->add_option("--comm-timeout", opt->comm_timeout_s,
+                  "Seconds without an ok before M105 recovery (default 30)")
+      ->check(finite_in(0.1, 86400));
   cmd->add_option("--sim-faults", opt->sim_faults, "Simulator fault spec, e.g. corrupt=0.001,lost_ok=0.0005");
-  cmd->add_option("--sim-time-scale", opt->sim_time_scale, "Simulated seconds per wall second (default 1)");
+  cmd->add_option("--sim-time-scale", opt->sim_time_scale, "Simulated seconds per wall second (default 1)")
+      ->check(finite_in(0.01, 1e6));
   cmd->add_flag("--sim-unpaced", opt->sim_unpaced, "Do not pace the simulator's bytes at the baud rate");
   cmd->add_flag("--sim-no-advanced-ok", opt->sim_no_advanced_ok, "Simulator answers plain ok");
-  cmd->add_option("--sim-record", opt->sim_record, "Write the simulator's print record (JSON lines) here");
+  cmd->add_option("--sim-record", opt->sim_record, "Write the simulator's print record (JSON lines) here")
+      ->check(output_file());
   cmd->callback([&chosen, opt] { chosen = [opt] { return run_print(*opt); }; });
 }
 

@@ -114,6 +114,11 @@ int run_render(const RenderOptions& opt) {
     const core::Rgb c = colour ? *colour : kPalette[uncoloured % kPalette.size()];
     if (m.face_colours.empty()) ++uncoloured;
     scene.push_back({&m.mesh, c, m.face_colours});
+    if (verbose())
+      std::cout << fmt::format("  {}: {} triangles, {}\n", opt.meshes[scene.size() - 1],
+                               m.mesh.triangles.size(),
+                               m.face_colours.empty() ? fmt::format("colour {},{},{}", c[0], c[1], c[2])
+                                                      : std::string("its own face colours"));
   }
   const auto read = std::chrono::steady_clock::now();
   auto image = core::render(scene, {}, {}, params);

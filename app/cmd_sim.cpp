@@ -63,14 +63,16 @@ int run_sim(const SimOptions& o) {
   const sim::SimSummary s = printer->record().summary;
   std::cerr << fmt::format(
       "sim: {} lines received, {} commands, {} line-number / {} checksum errors, {} resends, {} faults; "
-      "{} fragments executed; print time {:.1f} s (motion {:.1f} s), filament {:.1f} mm, {} layers\n",
+      "{} fragments executed, {} refused; print time {:.1f} s (motion {:.1f} s), filament {:.1f} mm, {} "
+      "layers\n",
       s.lines_received, s.commands_executed, s.line_number_errors, s.checksum_errors, s.resends_sent,
       [&] {
         std::uint64_t n = 0;
         for (const auto& [k, v] : s.faults_injected) n += v;
         return n;
       }(),
-      s.fragments_executed, s.print_time_s, s.motion_time_s, s.filament_mm, s.layer_count);
+      s.fragments_executed, s.fragments_refused, s.print_time_s, s.motion_time_s, s.filament_mm,
+      s.layer_count);
   return Ok;
 }
 
@@ -78,7 +80,7 @@ void add_sim_command(CLI::App& root, Runner& chosen) {
   auto opts = std::make_shared<SimOptions>();
   auto* cmd = root.add_subcommand("sim", "Run a simulated Marlin printer on a pty (prints the pty path)");
   cmd->add_option("--printer", opts->printer, "Printer profile JSON (configs/printers/*.json)")
-      ->check(CLI::ExistingFile);
+      ->check(input_file());
   cmd->add_option(
          "--dialect", opts->dialect,
          "Firmware imitated: marlin-2.1 (default) or marlin-1.1 (stock 1.1.9 on an 8-bit board: 128-byte RX, "
@@ -90,7 +92,7 @@ void add_sim_command(CLI::App& root, Runner& chosen) {
       "(names: corrupt rx_overflow drop_line lost_ok resend resend_old resend_current rerequest stall "
       "awol disconnect reset thermal_runaway stop glue noise garbage bad_counters wait)");
   cmd->add_option("--time-scale", opts->time_scale, "Simulated seconds per wall second")
-      ->check(CLI::Range(0.01, 1e6));
+      ->check(finite_in(0.01, 1e6));
   cmd->add_option("--baud", opts->baud, "Baud rate (default: the profile's)")
       ->check(CLI::Range(1200, 4000000));
   cmd->add_flag("--no-advanced-ok", opts->no_advanced_ok, "Plain 'ok' replies instead of ADVANCED_OK");
@@ -104,7 +106,8 @@ void add_sim_command(CLI::App& root, Runner& chosen) {
       "Keep a symlink here pointing at the current pty (like /dev/serial/by-id); the path must not exist "
       "(nothing there is ever replaced)");
   cmd->add_option("--record", opts->record,
-                  "Write the print record (JSON lines) here on exit (its folder must exist)");
+                  "Write the print record (JSON lines) here on exit (its folder must exist)")
+      ->check(output_file());
   cmd->add_option("--seed", opts->seed, "Seed of the fault generator");
   cmd->callback([&chosen, opts] { chosen = [opts] { return run_sim(*opts); }; });
 }

@@ -145,9 +145,9 @@ int run_slice(const SliceOptions& opt) {
                                p.overhang_area_mm2, p.overhang_area_before_mm2);
     std::cout << '\n';
   }
-  std::cout << fmt::format("  {} layers, {} lines, print time {}, filament {:.2f} m ({:.1f} g)\n",
-                           stats.layer_count, stats.gcode_lines, duration(stats.print_time_s),
-                           stats.filament_mm / 1000, stats.filament_g);
+  std::cout << fmt::format("  {}, {}, print time {}, filament {:.2f} m ({:.1f} g)\n",
+                           count(stats.layer_count, "layer"), count(stats.gcode_lines, "line"),
+                           duration(stats.print_time_s), stats.filament_mm / 1000, stats.filament_g);
   for (const auto& w : stats.warnings) std::cout << "  warning: " << w << '\n';
   return Ok;
 }

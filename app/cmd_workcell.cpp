@@ -179,6 +179,11 @@ void print_report(const devices::WorkcellReport& r, bool json) {
       std::cout << fmt::format("  interrupted: last acknowledged command {} (line {}), nothing sent from {} on",
                                j.next_index, j.last_line_number, j.sent_limit);
     if (!j.message.empty()) std::cout << "  " << j.message;
+    // Routine protocol events are counted here and logged (-v shows them live), not warned.
+    if (auto st = r.job_stats.find(j.name); st != r.job_stats.end())
+      std::cout << fmt::format("  ({} resend{} asked by the printer, {} lost ok{} recovered)",
+                               st->second.resends_requested, st->second.resends_requested == 1 ? "" : "s",
+                               st->second.timeouts, st->second.timeouts == 1 ? "" : "s");
     std::cout << '\n';
   }
   for (const auto& e : r.events)
@@ -227,15 +232,21 @@ int run_workcell(const WorkcellOptions& o) {
   if (!result) return report(result.error());
   print_report(*result, o.json);
   if (!o.json)
-    std::cout << fmt::format("journal {}: {} acknowledgements in {} batches, {} reservations, {:.3f} s in commits\n",
-                             cell->journal_path.string(), result->journal.acknowledgements, result->journal.batches,
-                             result->journal.reservations, result->journal.commit_s);
+    std::cout << fmt::format("journal {}: {} in {}, {}, {:.3f} s in commits\n", cell->journal_path.string(),
+                             count(result->journal.acknowledgements, "acknowledgement"),
+                             count(result->journal.batches, "batch", "batches"),
+                             count(result->journal.reservations, "reservation"), result->journal.commit_s);
   for (const auto& e : result->errors) std::cerr << "moldcell: " << e << '\n';
   if (!result->errors.empty()) return Internal;
   if (stop.cancelled()) return Interrupted;
   if (result->failed > 0) return DeviceFailure;
-  if (result->queued + result->interrupted > 0) {
-    std::cerr << "moldcell: " << result->queued + result->interrupted
+  if (result->interrupted > 0) {
+    std::cerr << "moldcell: " << result->interrupted
+              << " job(s) interrupted (see their message); the next `workcell run` resumes them\n";
+    return DeviceFailure;
+  }
+  if (result->queued > 0) {
+    std::cerr << "moldcell: " << result->queued
               << " job(s) still waiting: no working printer that fits them is free (see workcell status)\n";
     return DeviceFailure;
   }
@@ -328,7 +339,7 @@ void add_workcell_command(CLI::App& root, Runner& chosen) {
 
   auto run_opts = std::make_shared<WorkcellOptions>();
   auto* run = cmd->add_subcommand("run", "Print every queued job on the printers that fit it; resume after a crash");
-  run->add_option("file", run_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  run->add_option("file", run_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   run->add_option("--on-interrupted", run_opts->on_interrupted,
                   "Jobs the previous controller left streaming: resume (exactly where the printer is, when it can "
                   "say) or cancel")
@@ -338,7 +349,7 @@ void add_workcell_command(CLI::App& root, Runner& chosen) {
 
   auto status_opts = std::make_shared<WorkcellOptions>();
   auto* status = cmd->add_subcommand("status", "Show the journal: every job, the line each printer reached, events");
-  status->add_option("file", status_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  status->add_option("file", status_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   status->add_flag("--json", status_opts->json, "Print as JSON");
   status->callback([&chosen, status_opts] { chosen = [status_opts] { return run_status(*status_opts); }; });
 
@@ -346,20 +357,21 @@ void add_workcell_command(CLI::App& root, Runner& chosen) {
   auto* cancel = cmd->add_subcommand(
       "cancel", "Cancel a job (by name, or whatever --printer is printing): the running controller drains it, turns "
                 "the heaters and fan off, parks and turns the motors off; it is never resumed or reprinted");
-  cancel->add_option("file", cancel_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  cancel->add_option("file", cancel_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   cancel->add_option("job", cancel_opts->job, "Job name (as in `workcell status`)");
   cancel->add_option("--printer", cancel_opts->printer, "Cancel the job printing on this printer instead");
   cancel->add_option("--reason", cancel_opts->reason, "Recorded in the journal");
   cancel->add_option("--wait", cancel_opts->wait_s, "How long to wait for the controller to stop it, s")
-      ->check(CLI::Range(0.0, 3600.0));
+      ->check(finite_in(0, 3600));
   cancel->callback([&chosen, cancel_opts] { chosen = [cancel_opts] { return run_cancel(*cancel_opts); }; });
 
   auto sim_opts = std::make_shared<WorkcellOptions>();
   auto* simc = cmd->add_subcommand("sim", "Run one \"sim\" printer of the file as a separate process (its pty linked "
                                           "at the printer's port) until SIGINT/SIGTERM");
-  simc->add_option("file", sim_opts->file, "Workcell file (JSON)")->required()->check(CLI::ExistingFile);
+  simc->add_option("file", sim_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   simc->add_option("printer", sim_opts->printer, "Printer name")->required();
-  simc->add_option("--record", sim_opts->record, "Write the print record (JSON lines) here on exit");
+  simc->add_option("--record", sim_opts->record, "Write the print record (JSON lines) here on exit")
+      ->check(output_file());
   simc->callback([&chosen, sim_opts] { chosen = [sim_opts] { return run_sim_printer(*sim_opts); }; });
 }
 

@@ -5,6 +5,11 @@ add_test(NAME include_rules
 add_test(NAME test_names
   COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_test_names.cmake)
 
+# Every subcommand's --help, bad inputs, bad configs and usage errors: one line, the documented exit code.
+add_test(NAME cli_acceptance
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_acceptance.sh $<TARGET_FILE:moldcell> ${PROJECT_SOURCE_DIR}
+          ${MOLDCELL_MODELS_DIR})
+
 add_library(moldcell_test_main STATIC test_main.cpp)
 target_link_libraries(moldcell_test_main PUBLIC Catch2::Catch2)
 if(MOLDCELL_SANITIZE)

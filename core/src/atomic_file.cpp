@@ -16,6 +16,15 @@ std::string folder_of(const std::filesystem::path& path) {
   return parent.empty() ? std::string(".") : parent.string();
 }
 
+// What a path that is not a regular file or folder is, for messages: "a FIFO (named pipe)".
+std::string kind_of(mode_t mode) {
+  if (S_ISFIFO(mode)) return "a FIFO (named pipe)";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISSOCK(mode)) return "a socket";
+  return "a special file";
+}
+
 }  // namespace
 
 Result<void> check_input_file(const std::filesystem::path& path) {
@@ -25,9 +34,29 @@ Result<void> check_input_file(const std::filesystem::path& path) {
     return fail(ErrorCode::InvalidArgument, path.string() + ": is a folder, not a file");
   if (!S_ISREG(st.st_mode))
     return fail(ErrorCode::InvalidArgument,
-                path.string() + ": is not a regular file (a device, FIFO or socket)");
+                path.string() + ": is " + kind_of(st.st_mode) + ", not a regular file");
   if (::access(path.c_str(), R_OK) != 0)
     return fail(ErrorCode::InvalidArgument, path.string() + ": cannot be read");
+  return {};
+}
+
+Result<void> check_port(const std::string& port) {
+  if (port.rfind("tcp://", 0) == 0) {
+    const std::string rest = port.substr(6);
+    const auto colon = rest.rfind(':');
+    const std::string digits = colon == std::string::npos ? "" : rest.substr(colon + 1);
+    const bool numeric =
+        !digits.empty() && digits.size() <= 5 && digits.find_first_not_of("0123456789") == std::string::npos;
+    if (colon == 0 || !numeric || std::stoi(digits) < 1 || std::stoi(digits) > 65535)
+      return fail(ErrorCode::InvalidArgument,
+                  port + ": expected tcp://HOST:PORT with PORT a number from 1 to 65535");
+    return {};
+  }
+  struct stat st {};
+  if (::stat(port.c_str(), &st) == 0 && (S_ISDIR(st.st_mode) || S_ISREG(st.st_mode)))
+    return fail(ErrorCode::InvalidArgument,
+                port + (S_ISDIR(st.st_mode) ? ": is a folder" : ": is a regular file") +
+                    ", not a serial port (expected a device such as /dev/ttyUSB0, or tcp://HOST:PORT)");
   return {};
 }
 
@@ -39,7 +68,7 @@ Result<void> check_output_path(const std::filesystem::path& path) {
       return fail(ErrorCode::InvalidArgument, path.string() + ": is a folder, not a file");
     if (!S_ISREG(st.st_mode))
       return fail(ErrorCode::InvalidArgument,
-                  path.string() + ": is not a regular file (a device, FIFO or socket)");
+                  path.string() + ": is " + kind_of(st.st_mode) + ", not a regular file");
   }
   const std::string folder = folder_of(path);
   struct stat dst {};
@@ -49,6 +78,35 @@ Result<void> check_output_path(const std::filesystem::path& path) {
     return fail(ErrorCode::InvalidArgument, path.string() + ": " + folder + " is not a folder");
   if (::access(folder.c_str(), W_OK | X_OK) != 0)
     return fail(ErrorCode::InvalidArgument, path.string() + ": the folder " + folder + " is not writable");
+  return {};
+}
+
+Result<void> check_output_folder(const std::filesystem::path& path) {
+  if (path.empty()) return fail(ErrorCode::InvalidArgument, "the output folder is empty");
+  struct stat st {};
+  if (::stat(path.c_str(), &st) == 0) {
+    if (!S_ISDIR(st.st_mode))
+      return fail(ErrorCode::InvalidArgument, path.string() + ": exists and is not a folder");
+    if (::access(path.c_str(), W_OK | X_OK) != 0)
+      return fail(ErrorCode::InvalidArgument, path.string() + ": the folder is not writable");
+    return {};
+  }
+  // Missing: it will be created, so the nearest ancestor that exists must be a writable folder.
+  std::filesystem::path up = path.lexically_normal();
+  if (up.filename().empty()) up = up.parent_path();
+  do {
+    up = up.parent_path();
+  } while (!up.empty() && ::stat(up.c_str(), &st) != 0);
+  if (up.empty()) {
+    up = ".";
+    if (::stat(".", &st) != 0) return fail(ErrorCode::InvalidArgument, path.string() + ": cannot be created");
+  }
+  if (!S_ISDIR(st.st_mode))
+    return fail(ErrorCode::InvalidArgument,
+                path.string() + ": cannot be created, " + up.string() + " is not a folder");
+  if (::access(up.c_str(), W_OK | X_OK) != 0)
+    return fail(ErrorCode::InvalidArgument,
+                path.string() + ": cannot be created, the folder " + up.string() + " is not writable");
   return {};
 }
 
@@ -77,6 +135,11 @@ Result<void> write_file_atomic(const std::filesystem::path& path, std::string_vi
   if (err != 0) {
     ::unlink(tmp.c_str());
     return fail(ErrorCode::Io, path.string() + ": cannot write the file: " + std::strerror(err));
+  }
+  // The rename itself is durable once the folder is synced (best effort: some file systems refuse).
+  if (const int dir = ::open(folder_of(path).c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); dir >= 0) {
+    (void)::fsync(dir);
+    ::close(dir);
   }
   return {};
 }

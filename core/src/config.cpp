@@ -2,8 +2,11 @@
 
 #include <moldcell/core/atomic_file.hpp>
 
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 
@@ -13,8 +16,22 @@
 namespace moldcell::core {
 namespace {
 
-std::string format_bounds(Bounds b) {
-  return fmt::format("[{}, {}]", b.min, b.max);
+// "a number in [0, 180]", "a whole number of at least 1": what a bounded field expects.
+std::string expected_range(const char* what, Bounds b) {
+  const bool lo = std::isfinite(b.min), hi = std::isfinite(b.max);
+  if (lo && hi) return fmt::format("{} in [{}, {}]", what, b.min, b.max);
+  if (lo) return fmt::format("{} of at least {}", what, b.min);
+  if (hi) return fmt::format("{} of at most {}", what, b.max);
+  return what;
+}
+
+// "a string", "an array": the JSON type of a value, for "must be ..., not ..." messages.
+std::string type_of(const nlohmann::json& v) {
+  if (v.is_number()) return "a number";
+  if (v.is_boolean()) return "true/false";
+  if (v.is_null()) return "null";
+  const std::string name = v.type_name();
+  return (name[0] == 'a' || name[0] == 'o' ? "an " : "a ") + name;
 }
 
 // Reads values from a JSON object into the described fields, collecting every problem.
@@ -26,37 +43,47 @@ class JsonReader final : public FieldVisitor {
   void field(const char* key, double& value, Bounds bounds) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_number()) return bad(key, "must be a number");
+    if (!v->is_number())
+      return bad(key, fmt::format("must be {}, not {}", expected_range("a number", bounds), type_of(*v)));
     const double d = v->get<double>();
     if (!std::isfinite(d) || d < bounds.min || d > bounds.max)
-      return bad(key, fmt::format("= {} is outside {}", d, format_bounds(bounds)));
+      return bad(key, fmt::format("= {} is out of range: expected {}", v->dump(),
+                                  expected_range("a number", bounds)));
     value = d;
   }
   void field(const char* key, int& value, Bounds bounds) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_number_integer()) return bad(key, "must be a whole number");
-    const auto d = v->get<long long>();
-    if (static_cast<double>(d) < bounds.min || static_cast<double>(d) > bounds.max)
-      return bad(key, fmt::format("= {} is outside {}", d, format_bounds(bounds)));
+    // An int field takes any JSON number with a whole value (5 and 5.0), inside its bounds and int's.
+    const Bounds b{std::max(bounds.min, double(std::numeric_limits<int>::min())),
+                   std::min(bounds.max, double(std::numeric_limits<int>::max()))};
+    if (!v->is_number())
+      return bad(key, fmt::format("must be {}, not {}", expected_range("a whole number", b), type_of(*v)));
+    const double d = v->get<double>();
+    if (!std::isfinite(d) || d < b.min || d > b.max)
+      return bad(key, fmt::format("= {} is out of range: expected {}", v->dump(),
+                                  expected_range("a whole number", b)));
+    if (d != std::floor(d)) return bad(key, fmt::format("= {} must be a whole number", v->dump()));
     value = static_cast<int>(d);
   }
   void field(const char* key, bool& value) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_boolean()) return bad(key, "must be true or false");
+    if (!v->is_boolean()) return bad(key, fmt::format("must be true or false, not {}", type_of(*v)));
     value = v->get<bool>();
   }
   void field(const char* key, std::string& value) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_string()) return bad(key, "must be a string");
+    if (!v->is_string()) return bad(key, fmt::format("must be a string, not {}", type_of(*v)));
     value = v->get<std::string>();
   }
   void choice(const char* key, std::string& value, const std::vector<std::string>& choices) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_string()) return bad(key, "must be a string");
+    if (!v->is_string())
+      return bad(key,
+                 fmt::format("must be one of \"{}\", not {}", fmt::join(choices, "\", \""), type_of(*v)));
     const auto s = v->get<std::string>();
     for (const auto& c : choices)
       if (c == s) {
@@ -68,13 +95,15 @@ class JsonReader final : public FieldVisitor {
   void field(const char* key, std::vector<double>& value, Bounds bounds) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_array()) return bad(key, "must be an array of numbers");
+    if (!v->is_array()) return bad(key, fmt::format("must be an array of numbers, not {}", type_of(*v)));
     std::vector<double> out;
     for (const auto& e : *v) {
-      if (!e.is_number()) return bad(key, "must be an array of numbers");
+      if (!e.is_number())
+        return bad(key, fmt::format("must be an array of numbers, not one holding {}", type_of(e)));
       const double d = e.get<double>();
       if (!std::isfinite(d) || d < bounds.min || d > bounds.max)
-        return bad(key, fmt::format("has {} outside {}", d, format_bounds(bounds)));
+        return bad(key, fmt::format("has {}, out of range: expected {}", e.dump(),
+                                    expected_range("numbers", bounds)));
       out.push_back(d);
     }
     value = std::move(out);
@@ -82,10 +111,13 @@ class JsonReader final : public FieldVisitor {
   void object(const char* key, const std::function<void(FieldVisitor&)>& body) override {
     const auto* v = take(key);
     if (!v) return;
-    if (!v->is_object()) return bad(key, "must be an object");
+    if (!v->is_object()) return bad(key, fmt::format("must be an object, not {}", type_of(*v)));
     JsonReader sub(*v, qualified(key), problems_);
     body(sub);
     sub.report_unknown();
+  }
+  void check(bool ok, const char* key, const std::string& expected) override {
+    if (!ok && !bad_.count(key)) bad(key, expected);
   }
 
   void report_unknown() {
@@ -104,6 +136,7 @@ class JsonReader final : public FieldVisitor {
     return it == j_.end() ? nullptr : &*it;
   }
   void bad(const char* key, const std::string& what) {
+    bad_.insert(key);
     problems_.push_back(fmt::format("\"{}\" {}", qualified(key), what));
   }
   std::string qualified(const char* key) const { return path_.empty() ? key : path_ + "." + key; }
@@ -112,6 +145,7 @@ class JsonReader final : public FieldVisitor {
   std::string path_;
   std::vector<std::string>& problems_;
   std::set<std::string> known_;
+  std::set<std::string> bad_;  // keys already reported: a cross-field check does not repeat them
   std::vector<std::string> unknown_;
 };
 
@@ -156,12 +190,45 @@ nlohmann::json fields_to_json(const std::function<void(FieldVisitor&)>& describe
 }
 
 Result<nlohmann::json> read_json_file(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in) return fail(ErrorCode::FileNotFound, path.string() + ": cannot open the config file");
+  // Checked before opening: a folder reads as an I/O error deep in the parser, a FIFO blocks.
+  if (auto c = check_input_file(path); !c) return tl::unexpected(c.error());
+  std::ifstream in(path, std::ios::binary);
+  if (!in)
+    return fail(ErrorCode::FileNotFound, path.string() + ": cannot open the file: " + std::strerror(errno));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) return fail(ErrorCode::Io, path.string() + ": reading failed part way");
+  // nlohmann keeps the last of repeated keys; a repeated key is almost always an edit that
+  // meant to replace the first one, so it is refused rather than guessed.
+  std::vector<std::set<std::string>> open_objects;
+  std::string repeated;
+  const nlohmann::json::parser_callback_t no_repeats = [&](int, nlohmann::json::parse_event_t event,
+                                                           nlohmann::json& parsed) {
+    using Event = nlohmann::json::parse_event_t;
+    if (event == Event::object_start) open_objects.emplace_back();
+    if (event == Event::object_end && !open_objects.empty()) open_objects.pop_back();
+    if (event == Event::key && !open_objects.empty() &&
+        !open_objects.back().insert(parsed.get<std::string>()).second && repeated.empty())
+      repeated = parsed.get<std::string>();
+    return true;
+  };
   try {
-    return nlohmann::json::parse(in, nullptr, true, /*ignore_comments=*/true);
+    auto j = nlohmann::json::parse(text.str(), no_repeats, true, /*ignore_comments=*/true);
+    if (!repeated.empty())
+      return fail(ErrorCode::Config,
+                  fmt::format("{}: the key \"{}\" appears twice in one object", path.string(), repeated));
+    return j;
   } catch (const nlohmann::json::parse_error& e) {
-    return fail(ErrorCode::Config, path.string() + ": not valid JSON (" + e.what() + ")");
+    // e.what() is "[json.exception.parse_error.101] parse error at line 3, column 5: syntax error ...":
+    // keep the position and the reason, not the library's tag.
+    std::string why = e.what();
+    if (const auto at = why.find(" at line "); at != std::string::npos)
+      why = why.substr(at + 4);
+    else if (const auto tag = why.find("] "); tag != std::string::npos)
+      why = why.substr(tag + 2);
+    return fail(ErrorCode::Config, path.string() + ": not valid JSON: " + why);
+  } catch (const std::exception& e) {
+    return fail(ErrorCode::Config, path.string() + ": cannot be read as JSON");
   }
 }
 

@@ -663,9 +663,9 @@ std::string_view to_string(MeshFormat format) {
 Result<std::vector<std::byte>> read_file_bytes(const std::filesystem::path& path, std::size_t max_bytes,
                                                bool* was_gzipped) {
   const std::string name = path.string();
+  // stat before opening: opening a FIFO with no writer blocks forever, a folder or device is no mesh.
+  if (auto c = check_input_file(path); !c) return tl::unexpected(c.error());
   std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) return fail(ErrorCode::FileNotFound, name + ": no such file");
-  if (std::filesystem::is_directory(path, ec)) return fail(ErrorCode::InvalidArgument, name + ": is a directory");
   std::ifstream in(path, std::ios::binary);
   if (!in) return fail(ErrorCode::FileNotFound, name + ": cannot open the file (permissions?)");
   const auto size = std::filesystem::file_size(path, ec);

@@ -1,5 +1,6 @@
 #include <moldcell/core/profiles.hpp>
 
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 namespace moldcell::core {
@@ -39,6 +40,9 @@ void describe(PrinterProfile& p, FieldVisitor& v) {
   v.field("travel_margin_mm", p.travel_margin_mm, {0, 100});
   v.field("start_gcode", p.start_gcode);
   v.field("end_gcode", p.end_gcode);
+  v.check(p.min_extrude_temp_c < p.max_hotend_temp_c, "min_extrude_temp_c",
+          fmt::format("must be below \"max_hotend_temp_c\" ({}), or the hotend could never extrude",
+                      p.max_hotend_temp_c));
 }
 
 void describe(FilamentProfile& p, FieldVisitor& v) {
@@ -91,8 +95,12 @@ Result<MaterialProfile> load_material_profile(const std::filesystem::path& path)
     if (!r) return tl::unexpected(r.error());
     return MaterialProfile{*r};
   }
+  const std::string given = !j->is_object()             ? std::string("the profile must be a JSON object")
+                            : !j->contains("kind")      ? std::string("\"kind\" is missing")
+                            : !(*j)["kind"].is_string() ? std::string("\"kind\" must be a string")
+                                                        : "\"kind\" = " + (*j)["kind"].dump() + " is unknown";
   return fail(ErrorCode::Config,
-              path.string() + ": \"kind\" must be \"filament\", \"silicone\" or \"resin\"");
+              path.string() + ": " + given + ": expected \"kind\": \"filament\", \"silicone\" or \"resin\"");
 }
 
 }  // namespace moldcell::core

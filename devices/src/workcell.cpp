@@ -14,6 +14,8 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include <moldcell/core/atomic_file.hpp>
+
 #include "machine_tracker.hpp"
 
 namespace moldcell::devices {
@@ -133,6 +135,8 @@ void describe(PrinterEntry& p, core::FieldVisitor& v) {
   v.field("material", p.material);
   v.field("continuous", p.continuous);
   v.field("temperature_interval_s", p.temperature_interval_s, {0, 60});
+  if (auto c = core::check_port(p.port); !p.port.empty() && !c)
+    v.check(false, "port", "= " + c.error().message);
 }
 
 struct JobEntry {
@@ -157,6 +161,7 @@ std::filesystem::path resolve(const std::filesystem::path& base, const std::stri
 }
 
 core::Result<std::string> read_text(const std::filesystem::path& path) {
+  if (auto c = core::check_input_file(path); !c) return tl::unexpected(c.error());
   std::ifstream in(path, std::ios::binary);
   if (!in) return fail(ErrorCode::FileNotFound, path.string() + ": cannot open the G-code file");
   std::ostringstream ss;
@@ -197,11 +202,27 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
   Workcell cell;
   cell.file = path;
   const auto base = path.parent_path().empty() ? std::filesystem::path(".") : path.parent_path();
-  cell.name = j->value("name", path.stem().string());
+  cell.name = path.stem().string();
+  if (j->contains("name") && !(*j)["name"].is_string())
+    problems.push_back(fmt::format("\"name\" must be a string, not {} {}",
+                                   (*j)["name"].is_array() || (*j)["name"].is_object() ? "an" : "a",
+                                   (*j)["name"].type_name()));
+  else if (j->contains("name"))
+    cell.name = (*j)["name"].get<std::string>();
   if (j->contains("journal") && !(*j)["journal"].is_string()) problems.push_back("\"journal\" must be a string");
   cell.journal_path = j->contains("journal") && (*j)["journal"].is_string()
                           ? resolve(base, (*j)["journal"].get<std::string>())
                           : std::filesystem::path(path.string() + ".journal.sqlite");
+  // Checked before any printer is touched, as `workcell status` refuses a journal it cannot read;
+  // a missing folder is created by Journal::open, so it only has to be creatable.
+  {
+    std::error_code ec;
+    const auto& journal = cell.journal_path;
+    auto c = std::filesystem::exists(journal, ec) || journal.parent_path().empty()
+                 ? core::check_output_path(journal)
+                 : core::check_output_folder(journal.parent_path());
+    if (!c) problems.push_back("\"journal\": " + c.error().message);
+  }
   if (!j->contains("printers") || !(*j)["printers"].is_array() || (*j)["printers"].empty())
     problems.push_back("\"printers\" must be a non-empty array");
   if (!j->contains("jobs") || !(*j)["jobs"].is_array()) problems.push_back("\"jobs\" must be an array");

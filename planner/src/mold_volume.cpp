@@ -179,6 +179,7 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   // ∂H lies about the margin from M: its triangulation and layer are sized for the lattice there.
   seed_params.hull_level = lattice_level(seed_params, params.mold_margin_mm);
   const OffsetPolytope offset = offset_polytope(object, params.mold_margin_mm);
+  progress.update("tetrahedra", 0.05);
   const SurfaceIndex index(object);
   {
     // About six tets per lattice point: refuse before the work. The polytope lies just outside ∂H.
@@ -199,6 +200,7 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   const OffsetHull offset_hull = resample_hull(
       offset, params.mold_margin_mm, std::ldexp(edge_mm * params.hull_edge_factor, seed_params.hull_level));
   const core::Mesh& hull = offset_hull.mesh;
+  progress.update("tetrahedra", 0.1);
 
   // Shells of M and one point inside each (the TetGen holes).
   UnionFind shells_uf(object.vertices.size());
@@ -239,6 +241,7 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
 
   const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), offset_hull.clearance_mm, seed_params);
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
+  progress.update("tetrahedra", 0.25);
 
   // Points: M's vertices, then ∂H's, then the seeds (those inside M end up in no tet).
   tetgenio in;
@@ -293,6 +296,7 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
     return core::fail(core::ErrorCode::Internal, tetgen_failure(1));
   }
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
+  progress.update("tetrahedra", 0.9);
   if (out.numberoftetrahedra == 0 || out.numberofcorners != 4)
     return core::fail(core::ErrorCode::Internal, "TetGen produced no tetrahedra");
 

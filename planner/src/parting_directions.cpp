@@ -8,12 +8,38 @@
 #include <numbers>
 #include <vector>
 
+#include <fmt/format.h>
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include "surface_index.hpp"
 
 namespace moldcell::planner {
+
+std::vector<core::Vec3> direction_grid(int k) {
+  std::vector<core::Vec3> dirs(k);
+  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
+  for (int i = 0; i < k; ++i) {
+    const double z = 1.0 - (2.0 * i + 1.0) / k, r = std::sqrt(std::max(0.0, 1.0 - z * z));
+    dirs[i] = {r * std::cos(golden * i), r * std::sin(golden * i), z};
+  }
+  return dirs;
+}
+
+namespace {
+
+// The widest angle between two grid directions, degrees: the largest min_pair_angle_deg the grid
+// search can satisfy (152.6° at k = 6, 179.6° at k = 128).
+double widest_grid_pair_deg(int k) {
+  const auto dirs = direction_grid(k);
+  double least = 1;
+  for (int i = 0; i < k; ++i)
+    for (int j = i + 1; j < k; ++j) least = std::min(least, core::dot(dirs[i], dirs[j]));
+  return std::acos(std::clamp(least, -1.0, 1.0)) * 180 / std::numbers::pi;
+}
+
+}  // namespace
 
 void describe(PartingDirectionParams& p, core::FieldVisitor& v) {
   v.field("direction_samples", p.direction_samples, {.min = 6, .max = 4096});
@@ -22,6 +48,14 @@ void describe(PartingDirectionParams& p, core::FieldVisitor& v) {
   v.field("min_pair_angle_deg", p.min_pair_angle_deg, {.min = 0, .max = 180});
   v.field("refine", p.refine);
   v.field("refine_min_step_deg", p.refine_min_step_deg, {.min = 0.01, .max = 10});
+  // Every grid of at least 6 directions has a pair 150° apart; wider minimums depend on the grid.
+  if (p.min_pair_angle_deg > 150) {
+    const double widest = widest_grid_pair_deg(p.direction_samples);
+    v.check(p.min_pair_angle_deg <= widest, "min_pair_angle_deg",
+            fmt::format("= {} is out of range: expected at most {:.2f}, the widest pair of the {} directions "
+                        "of \"direction_samples\"",
+                        p.min_pair_angle_deg, std::floor(widest * 100) / 100, p.direction_samples));
+  }
 }
 
 namespace {
@@ -126,12 +160,7 @@ core::Result<PartingDirections> parting_directions(const core::Mesh& object, con
     return core::fail(core::ErrorCode::InvalidMesh, "the surface has no area to find parting directions on");
 
   const int k = params.direction_samples;
-  std::vector<Vec3> dirs(k);
-  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
-  for (int i = 0; i < k; ++i) {
-    const double z = 1.0 - (2.0 * i + 1.0) / k, r = std::sqrt(std::max(0.0, 1.0 - z * z));
-    dirs[i] = {r * std::cos(golden * i), r * std::sin(golden * i), z};
-  }
+  const std::vector<Vec3> dirs = direction_grid(k);
   const Visibility vis(index, samples, params.angular_tolerance_deg);
   const std::size_t words = vis.words();
   std::vector<std::uint64_t> visible(static_cast<std::size_t>(k) * words, 0);

@@ -1,6 +1,7 @@
 #include <moldcell/planner/plan.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <future>
 #include <cmath>
@@ -51,15 +52,19 @@ void describe(PlanParams& p, core::FieldVisitor& v) {
 
 namespace {
 
-// Forwards cancellation only (for work on another thread: Progress::update need not be thread safe).
+// Forwards cancellation, and keeps the fraction for the parent's thread to report (for work on
+// another thread: Progress::update need not be thread safe).
 class CancelOnly final : public core::Progress {
  public:
   explicit CancelOnly(const core::Progress& parent) : parent_(parent) {}
-  void update(std::string_view, double) override {}
+  /// Keeps the latest fraction (any thread) for the thread that owns `parent` to report.
+  void update(std::string_view, double fraction) override { fraction_.store(fraction); }
   bool cancelled() const override { return parent_.cancelled(); }
+  double fraction() const { return fraction_.load(); }
 
  private:
   const core::Progress& parent_;
+  std::atomic<double> fraction_{0};
 };
 
 
@@ -185,8 +190,8 @@ core::Result<void> check_input(const core::Mesh& model, const std::string& name)
                                   name, report->internal_voids));
   if (!report->closed || !report->manifold || !report->oriented)
     return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("{} is not a closed, manifold, consistently oriented surface ({}); run with --repair",
-                                  name, report->reason));
+                      fmt::format("{} is not a closed, manifold, consistently oriented surface ({}); {}", name,
+                                  report->problems, report->advice.empty() ? "run with --repair" : report->advice));
   if (!report->outward)
     return core::fail(core::ErrorCode::InvalidMesh, fmt::format("{} is inside out; run with --repair", name));
   // Debris shells (a voxel rebuild leaves zero-volume ones at thin tips) would be wrapped whole by
@@ -251,6 +256,10 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   });
   auto directions = parting_directions(object, params.directions, progress);
   watch.lap("parting directions");
+  // The wait for TetGen is often the longest stage: its bar follows the builder's steps.
+  while (volume_job.wait_for(std::chrono::milliseconds(200)) != std::future_status::ready)
+    progress.update("tetrahedra", quiet.fraction());
+  progress.update("tetrahedra", 1.0);
   auto volume = volume_job.get();
   if (!directions) return tl::unexpected(directions.error());
   out.directions = *directions;

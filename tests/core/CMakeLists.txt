@@ -7,6 +7,7 @@ add_executable(core_tests
   test_bad_corpus.cpp
   test_atomic_file.cpp
   test_render.cpp
+  test_cli_robustness.cpp
 )
 target_link_libraries(core_tests PRIVATE moldcell::core moldcell_test_main)
 add_dependencies(core_tests moldcell)

@@ -28,17 +28,6 @@ core::Vec3 rotate(const core::Vec3& v, const core::Vec3& axis, double angle_deg)
          axis * (core::dot(axis, v) * (1 - std::cos(a)));
 }
 
-// The Fibonacci grid parting_directions searches (its k directions).
-std::vector<core::Vec3> grid(int k) {
-  std::vector<core::Vec3> dirs(k);
-  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
-  for (int i = 0; i < k; ++i) {
-    const double z = 1.0 - (2.0 * i + 1.0) / k, r = std::sqrt(std::max(0.0, 1.0 - z * z));
-    dirs[i] = {r * std::cos(golden * i), r * std::sin(golden * i), z};
-  }
-  return dirs;
-}
-
 PartingDirections directions(const core::Mesh& mesh, bool refine, PartingDirectionParams params = {}) {
   core::NullProgress none;
   params.refine = refine;
@@ -61,7 +50,7 @@ TEST_CASE("the refined pair lies on a torus's axis where the grid's pair is off 
     for (auto& v : torus.vertices) v = rotate(v, about, turn);
     const core::Vec3 axis = rotate({0, 0, 1}, about, turn);
     double nearest_grid = 180;
-    for (const auto& g : grid(PartingDirectionParams{}.direction_samples))
+    for (const auto& g : direction_grid(PartingDirectionParams{}.direction_samples))
       nearest_grid = std::min({nearest_grid, angle_deg(g, axis), angle_deg(g, axis * -1.0)});
     REQUIRE(nearest_grid > 5);
 

@@ -43,6 +43,15 @@ class FieldVisitor {
   virtual void field(const char* key, std::vector<double>& value, Bounds bounds = {}) = 0;
   /// A nested object described by `body`.
   virtual void object(const char* key, const std::function<void(FieldVisitor&)>& body) = 0;
+  /// A condition on values already visited that one field's bounds cannot state (a minimum
+  /// below its maximum, an angle the direction grid can reach). A reader reports `key` with
+  /// `expected` ("must be ...") when `ok` is false, so that a value that passes reading never
+  /// fails later; writers ignore it.
+  virtual void check(bool ok, const char* key, const std::string& expected) {
+    (void)ok;
+    (void)key;
+    (void)expected;
+  }
 };
 
 /// Applies `j` over `describe_fn`'s defaults. `context` names the file or section in messages.
@@ -52,7 +61,9 @@ Result<void> apply_json(const nlohmann::json& j, const std::function<void(FieldV
 /// The JSON of the values as `describe_fn` sees them (the resolved config).
 nlohmann::json fields_to_json(const std::function<void(FieldVisitor&)>& describe_fn);
 
-/// Parses a JSON file. Errors: FileNotFound, Config (syntax, with line and column).
+/// Parses a JSON file (comments allowed). The path is checked first: a folder, FIFO or device
+/// is refused without opening it. Errors: FileNotFound, InvalidArgument (not a regular file),
+/// Config (syntax with line and column, or a key repeated in one object).
 Result<nlohmann::json> read_json_file(const std::filesystem::path& path);
 /// Writes JSON pretty-printed. Errors: Io.
 Result<void> write_json_file(const nlohmann::json& j, const std::filesystem::path& path);

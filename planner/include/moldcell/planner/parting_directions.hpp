@@ -52,6 +52,9 @@ struct PartingDirections {
   int refine_evaluations = 0;  ///< directions evaluated by the refinement
 };
 
+/// The k candidate directions the search starts from: a Fibonacci lattice on the unit sphere.
+std::vector<core::Vec3> direction_grid(int k);
+
 /// Errors: Cancelled, InvalidMesh (no area), InvalidArgument (no grid pair min_pair_angle_deg apart).
 core::Result<PartingDirections> parting_directions(const core::Mesh& object, const PartingDirectionParams& params,
                                                    core::Progress& progress);
