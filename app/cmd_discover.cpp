@@ -33,13 +33,16 @@ std::filesystem::path find_boards(const std::string& given) {
   const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
   if (!ec)
     for (auto dir = exe.parent_path(); !dir.empty() && dir != dir.root_path(); dir = dir.parent_path()) {
-      for (const auto& candidate : {dir / "configs" / "boards.json", dir / "share" / "moldcell" / "configs" / "boards.json"})
+      for (const auto& candidate :
+           {dir / "configs" / "boards.json", dir / "share" / "moldcell" / "configs" / "boards.json"})
         if (std::filesystem::exists(candidate)) return candidate;
     }
   return "configs/boards.json";
 }
 
-std::string or_dash(const std::string& s) { return s.empty() ? "-" : s; }
+std::string or_dash(const std::string& s) {
+  return s.empty() ? "-" : s;
+}
 
 nlohmann::json to_json(const devices::DiscoveredPort& d) {
   nlohmann::json j{{"path", d.port.path},
@@ -48,11 +51,17 @@ nlohmann::json to_json(const devices::DiscoveredPort& d) {
                    {"transport", devices::to_string(d.port.transport)}};
   if (d.port.usb) {
     const auto& u = *d.port.usb;
-    j["usb"] = {{"vid_pid", devices::format_vid_pid(u.vid, u.pid)}, {"manufacturer", u.manufacturer},
-                {"product", u.product}, {"serial_number", u.serial_number}, {"bus", u.bus}, {"address", u.address}};
+    j["usb"] = {{"vid_pid", devices::format_vid_pid(u.vid, u.pid)},
+                {"manufacturer", u.manufacturer},
+                {"product", u.product},
+                {"serial_number", u.serial_number},
+                {"bus", u.bus},
+                {"address", u.address}};
   }
   if (d.board)
-    j["board"] = {{"board", d.board->board}, {"printers", d.board->printers}, {"link", d.board->link},
+    j["board"] = {{"board", d.board->board},
+                  {"printers", d.board->printers},
+                  {"link", d.board->link},
                   {"notes", d.board->notes}};
   return j;
 }
@@ -103,8 +112,8 @@ int run_discover(const DiscoverOptions& opts) {
         ++usb_ports;
         const auto& u = *d.port.usb;
         std::cout << fmt::format("  usb {}  manufacturer {}  product {}  serial {}\n",
-                                 devices::format_vid_pid(u.vid, u.pid), or_dash(u.manufacturer), or_dash(u.product),
-                                 or_dash(u.serial_number));
+                                 devices::format_vid_pid(u.vid, u.pid), or_dash(u.manufacturer),
+                                 or_dash(u.product), or_dash(u.serial_number));
         if (d.board)
           std::cout << fmt::format("  board {} — usually {}{}\n", d.board->board, d.board->printers,
                                    d.board->notes.empty() ? "" : "\n  note: " + d.board->notes);
@@ -125,16 +134,19 @@ int run_discover(const DiscoverOptions& opts) {
           if (d.port.usb && d.port.usb->bus == u.bus && d.port.usb->address == u.address) has_port = true;
         if (!has_port)
           std::cout << fmt::format("usb {} bus {} address {} (no serial port): {} — {}\n",
-                                   devices::format_vid_pid(u.vid, u.pid), u.bus, u.address, b->board, b->printers);
+                                   devices::format_vid_pid(u.vid, u.pid), u.bus, u.address, b->board,
+                                   b->printers);
       }
     if (usb_ports == 0) {
       if (!usb)
-        std::cout << "No USB devices: USB is not accessible on this machine (" << usb.error().message << ").\n";
+        std::cout << "No USB devices: USB is not accessible on this machine (" << usb.error().message
+                  << ").\n";
       else if (usb->empty())
         std::cout << "No USB devices are attached.\n";
       else
-        std::cout << fmt::format("No USB serial ports ({} USB device{} attached, none of them a serial port).\n",
-                                 usb->size(), usb->size() == 1 ? "" : "s");
+        std::cout << fmt::format(
+            "No USB serial ports ({} USB device{} attached, none of them a serial port).\n", usb->size(),
+            usb->size() == 1 ? "" : "s");
     }
   }
   if (!opts.watch) return Ok;
@@ -156,7 +168,8 @@ int run_discover(const DiscoverOptions& opts) {
 
 void add_discover_command(CLI::App& root, Runner& chosen) {
   auto opts = std::make_shared<DiscoverOptions>();
-  auto* cmd = root.add_subcommand("discover", "List serial ports and USB printer boards; watch hot-plug events");
+  auto* cmd =
+      root.add_subcommand("discover", "List serial ports and USB printer boards; watch hot-plug events");
   cmd->add_option("--boards", opts->boards, "Known-boards table (default: configs/boards.json)")
       ->check(input_file());
   cmd->add_flag("--watch", opts->watch, "Keep running and report USB arrivals and removals until Ctrl-C");

@@ -55,7 +55,8 @@ void add_inspect_command(CLI::App& root, Runner& chosen) {
   auto* cmd = root.add_subcommand("inspect", "Validate a mesh: topology, genus, defects and a verdict");
   cmd->add_option("file", opt->input, "Mesh file (STL, OBJ, OFF, PLY, optionally .gz)")->required();
   cmd->add_flag("--json", opt->json, "Print the report as JSON");
-  cmd->add_flag("--no-self-intersections", opt->no_self_intersections, "Skip the exact self-intersection test");
+  cmd->add_flag("--no-self-intersections", opt->no_self_intersections,
+                "Skip the exact self-intersection test");
   cmd->callback([&chosen, opt] { chosen = [opt] { return run_inspect(*opt); }; });
 }
 

@@ -135,8 +135,11 @@ int run_plan(const PlanOptions& opt) {
       return report({core::ErrorCode::Io,
                      fmt::format("{}: cannot replace it: {}", (dir / "plan.json").string(), ec.message())});
   }
-  if (auto w = planner::write_cut_layout_ply(dir / "cut_layout.ply", layout->membranes); !w) return report(w.error());
-  if (auto w = planner::write_volume_vtu(dir / "volume.vtu", layout->volume.volume, layout->labels, &layout->cuts); !w)
+  if (auto w = planner::write_cut_layout_ply(dir / "cut_layout.ply", layout->membranes); !w)
+    return report(w.error());
+  if (auto w =
+          planner::write_volume_vtu(dir / "volume.vtu", layout->volume.volume, layout->labels, &layout->cuts);
+      !w)
     return report(w.error());
   if (design)
     if (auto w = planner::write_mold_files(dir, *design); !w) return report(w.error());
@@ -201,17 +204,18 @@ int run_plan(const PlanOptions& opt) {
   if (design) {
     const auto& s = design->solids;
     const auto& r = s.resin;
-    std::cout << fmt::format("mold          voxels {:.3g} mm; shells lift along ±({:.3f}, {:.3f}, {:.3f})\n", s.voxel_mm,
-                             s.lift_axis.x, s.lift_axis.y, s.lift_axis.z);
+    std::cout << fmt::format("mold          voxels {:.3g} mm; shells lift along ±({:.3f}, {:.3f}, {:.3f})\n",
+                             s.voxel_mm, s.lift_axis.x, s.lift_axis.y, s.lift_axis.z);
     std::cout << fmt::format(
         "resin pour    up ({:.3f}, {:.3f}, {:.3f}), tilt {:.0f}°: trapped-air score {:.1f} mm² "
         "(+Z: {:.1f} mm²), {}\n",
         r.direction.x, r.direction.y, r.direction.z, r.tilt_deg, r.score_mm2, s.resin_score_plus_z_mm2,
         count(r.traps.size(), "vent"));
     for (int k = 0; k < 2; ++k)
-      std::cout << fmt::format("silicone {}    {:.1f} mL = {:.1f} g ({:.1f} g A + {:.1f} g B), {} mix\n", k + 1,
-                               design->silicone[k].volume_ml, design->silicone[k].mass_g, design->silicone[k].part_a_g,
-                               design->silicone[k].part_b_g, design->silicone_material.name);
+      std::cout << fmt::format("silicone {}    {:.1f} mL = {:.1f} g ({:.1f} g A + {:.1f} g B), {} mix\n",
+                               k + 1, design->silicone[k].volume_ml, design->silicone[k].mass_g,
+                               design->silicone[k].part_a_g, design->silicone[k].part_b_g,
+                               design->silicone_material.name);
     std::cout << fmt::format("resin         {:.1f} mL = {:.1f} g ({:.1f} g A + {:.1f} g B), {}\n",
                              design->resin.volume_ml, design->resin.mass_g, design->resin.part_a_g,
                              design->resin.part_b_g, design->resin_material.name);
@@ -220,25 +224,30 @@ int run_plan(const PlanOptions& opt) {
     for (const auto& w : s.warnings) std::cout << "warning: " << w << '\n';
     for (const auto& t : design->times) total += t.seconds;
   }
-  std::cout << fmt::format("time          {:.1f} s\noutputs       {} (plan.json, cut_layout.ply, volume.vtu{})\n", total,
-                           dir.string(), design ? ", shell_1/2.stl, metamold_1/2.stl, silicone_1/2.stl, assembly.ply" : "");
+  std::cout << fmt::format(
+      "time          {:.1f} s\noutputs       {} (plan.json, cut_layout.ply, volume.vtu{})\n", total,
+      dir.string(), design ? ", shell_1/2.stl, metamold_1/2.stl, silicone_1/2.stl, assembly.ply" : "");
   return Ok;
 }
 
 void add_plan_command(CLI::App& root, Runner& chosen) {
   auto opt = std::make_shared<PlanOptions>();
-  auto* cmd = root.add_subcommand("plan", "Plan a two-piece composite mold: cut layout, printable parts, pour plan");
+  auto* cmd =
+      root.add_subcommand("plan", "Plan a two-piece composite mold: cut layout, printable parts, pour plan");
   cmd->add_option("model", opt->input, "Model file (STL, OBJ, OFF, PLY, optionally .gz), mm")->required();
   cmd->add_option("-o,--output", opt->output_dir, "Output directory")->required();
   cmd->add_option("--config", opt->config, "Planner config (JSON; see configs/planner.json)");
-  cmd->add_flag("--repair", opt->repair, "Repair the model first (holes, orientation, self-intersections, voids)");
+  cmd->add_flag("--repair", opt->repair,
+                "Repair the model first (holes, orientation, self-intersections, voids)");
   cmd->add_option("--stage", opt->stage, "Stop after the cut layout (cut) or build the printable mold (mold)")
       ->check(CLI::IsMember({"cut", "mold"}))
       ->capture_default_str();
-  cmd->add_option("--printer", opt->printer,
-                  "Printer profile JSON for the build volume (configs/printers/); default: a generic 200 mm printer");
-  cmd->add_option("--silicone", opt->silicone,
-                  "Silicone profile JSON (configs/materials/); default: platinum silicone 25A, 1A:1B, 1.08 g/cm³");
+  cmd->add_option(
+      "--printer", opt->printer,
+      "Printer profile JSON for the build volume (configs/printers/); default: a generic 200 mm printer");
+  cmd->add_option(
+      "--silicone", opt->silicone,
+      "Silicone profile JSON (configs/materials/); default: platinum silicone 25A, 1A:1B, 1.08 g/cm³");
   cmd->add_option("--resin", opt->resin,
                   "Resin profile JSON (configs/materials/); default: a generic 1A:1B resin, 1.10 g/cm³");
   cmd->callback([&chosen, opt] { chosen = [opt] { return run_plan(*opt); }; });

@@ -150,7 +150,8 @@ class CliObserver final : public devices::JobObserver {
 };
 
 int run_print(const PrintOptions& opt) {
-  if (opt.sim == !opt.port.empty()) return report({core::ErrorCode::InvalidArgument, "give exactly one of --port PATH and --sim"});
+  if (opt.sim == !opt.port.empty())
+    return report({core::ErrorCode::InvalidArgument, "give exactly one of --port PATH and --sim"});
   if (opt.resume >= 0 && opt.first_line > 0)
     return report({core::ErrorCode::InvalidArgument, "give at most one of --resume and --first-line"});
   core::PrinterProfile profile;
@@ -320,7 +321,8 @@ int run_print(const PrintOptions& opt) {
       return report(r.error());
   }
 
-  const double rate = result.elapsed_s > 0 ? static_cast<double>(result.acknowledged()) / result.elapsed_s : 0;
+  const double rate =
+      result.elapsed_s > 0 ? static_cast<double>(result.acknowledged()) / result.elapsed_s : 0;
   std::cout << fmt::format(
       "{}: {} of {} commands acknowledged, the first {} known to have run (resume index {}), "
       "{:.1f} s, {:.0f} lines/s, {} resend{} asked by the printer, {} lost ok{} recovered\n",

@@ -24,7 +24,9 @@ struct RepairOptions {
 };
 
 // A figure that was never computed (negative) is null, not 0.
-nlohmann::json measured(double mm) { return mm >= 0 ? nlohmann::json(mm) : nlohmann::json(nullptr); }
+nlohmann::json measured(double mm) {
+  return mm >= 0 ? nlohmann::json(mm) : nlohmann::json(nullptr);
+}
 
 int run_repair(const RepairOptions& opt) {
   // Everything that can be checked before any work. OUT may be IN: the input is read whole first
@@ -71,10 +73,10 @@ int run_repair(const RepairOptions& opt) {
   std::cout << fmt::format("{} -> {}\n", opt.input, opt.output);
   for (const auto& w : read->warnings) std::cout << "  warning: " << w << '\n';
   for (const auto& a : r->actions) std::cout << "  - " << a << '\n';
-  std::cout << fmt::format("  before: {} triangles, {}: {}\n", r->before.triangles, core::to_string(r->before.verdict),
-                           r->before.reason);
-  std::cout << fmt::format("  after:  {} triangles, volume {:.1f} mm³, {}\n", r->after.triangles, r->after.volume_mm3,
-                           core::to_string(r->after.verdict));
+  std::cout << fmt::format("  before: {} triangles, {}: {}\n", r->before.triangles,
+                           core::to_string(r->before.verdict), r->before.reason);
+  std::cout << fmt::format("  after:  {} triangles, volume {:.1f} mm³, {}\n", r->after.triangles,
+                           r->after.volume_mm3, core::to_string(r->after.verdict));
   if (r->hausdorff_max_mm >= 0)
     std::cout << fmt::format("  change: within {:.3f} mm of the input (two-sided Hausdorff), RMS {:.3f} mm\n",
                              r->hausdorff_max_mm, r->hausdorff_rms_mm);
@@ -83,7 +85,8 @@ int run_repair(const RepairOptions& opt) {
 
 void add_repair_command(CLI::App& root, Runner& chosen) {
   auto opt = std::make_shared<RepairOptions>();
-  auto* cmd = root.add_subcommand("repair", "Repair a mesh into a valid closed solid (writes .stl, .obj or .ply)");
+  auto* cmd =
+      root.add_subcommand("repair", "Repair a mesh into a valid closed solid (writes .stl, .obj or .ply)");
   cmd->add_option("input", opt->input, "Mesh file to repair")->required();
   cmd->add_option("output", opt->output, "Repaired mesh (.stl, .obj or .ply)")->required();
   cmd->add_option("--config", opt->config, "JSON file with repair parameters (see configs/repair.json)");

@@ -64,7 +64,8 @@ core::Result<sim::SimParams> sim_params(const devices::Workcell& cell, const dev
   params.printer = p.profile;
   std::string faults;
   if (j.contains("faults")) {
-    if (!j["faults"].is_string()) return core::fail(core::ErrorCode::Config, ctx + ": \"faults\" must be a string");
+    if (!j["faults"].is_string())
+      return core::fail(core::ErrorCode::Config, ctx + ": \"faults\" must be a string");
     faults = j["faults"].get<std::string>();
     j.erase("faults");
   }
@@ -83,7 +84,8 @@ core::Result<sim::SimParams> sim_params(const devices::Workcell& cell, const dev
 }
 
 std::string progress_text(std::size_t next, std::size_t total) {
-  return total ? fmt::format("{}/{} ({:.1f}%)", next, total, 100.0 * static_cast<double>(next) / static_cast<double>(total))
+  return total ? fmt::format("{}/{} ({:.1f}%)", next, total,
+                             100.0 * static_cast<double>(next) / static_cast<double>(total))
                : std::string("-");
 }
 
@@ -119,8 +121,9 @@ class StatusBoard {
     std::string out;
     if (redraw) out += fmt::format("\x1b[{}A", lines_);
     for (const auto& s : runner_.snapshot()) {
-      std::string line = fmt::format("{:<12.12} {:<10} {:<16.16} {:<22}", s.printer, s.state, s.job.empty() ? "-" : s.job,
-                                     s.total ? progress_text(s.next_index, s.total) : "-");
+      std::string line =
+          fmt::format("{:<12.12} {:<10} {:<16.16} {:<22}", s.printer, s.state, s.job.empty() ? "-" : s.job,
+                      s.total ? progress_text(s.next_index, s.total) : "-");
       if (s.hotend_c > 0) line += fmt::format(" {:5.1f}°C/{:4.1f}°C", s.hotend_c, s.bed_c);
       if (s.remaining_s >= 0) line += fmt::format(" {:.0f} s left", s.remaining_s);
       if (!s.message.empty()) line += "  " + s.message;
@@ -165,19 +168,24 @@ void print_report(const devices::WorkcellReport& r, bool json) {
                        {"controller_pid", r.controller_pid}};
     for (const auto& j : r.jobs) out["jobs"].push_back(job_json(j));
     for (const auto& e : r.events)
-      out["events"].push_back({{"time", e.time_unix_s}, {"job", e.job}, {"printer", e.printer}, {"kind", e.kind},
+      out["events"].push_back({{"time", e.time_unix_s},
+                               {"job", e.job},
+                               {"printer", e.printer},
+                               {"kind", e.kind},
                                {"detail", e.detail}});
     std::cout << out.dump(2) << '\n';
     return;
   }
   for (const auto& j : r.jobs) {
     std::cout << fmt::format("{:<16} {:<10} {:<12} {}", j.name, devices::to_string(j.state),
-                             j.printer.empty() ? "-" : j.printer, progress_text(j.next_index, j.command_count));
+                             j.printer.empty() ? "-" : j.printer,
+                             progress_text(j.next_index, j.command_count));
     if (j.state == devices::JournalJobState::Printing && r.controller_pid != 0)
       std::cout << fmt::format("  running (pid {}): command {} acknowledged", r.controller_pid, j.next_index);
     else if (j.state == devices::JournalJobState::Printing)
-      std::cout << fmt::format("  interrupted: last acknowledged command {} (line {}), nothing sent from {} on",
-                               j.next_index, j.last_line_number, j.sent_limit);
+      std::cout << fmt::format(
+          "  interrupted: last acknowledged command {} (line {}), nothing sent from {} on", j.next_index,
+          j.last_line_number, j.sent_limit);
     if (!j.message.empty()) std::cout << "  " << j.message;
     // Routine protocol events are counted here and logged (-v shows them live), not warned.
     if (auto st = r.job_stats.find(j.name); st != r.job_stats.end())
@@ -187,15 +195,18 @@ void print_report(const devices::WorkcellReport& r, bool json) {
     std::cout << '\n';
   }
   for (const auto& e : r.events)
-    std::cout << fmt::format("  event {} {} {}: {}\n", e.kind, e.job, e.printer.empty() ? "-" : e.printer, e.detail);
+    std::cout << fmt::format("  event {} {} {}: {}\n", e.kind, e.job, e.printer.empty() ? "-" : e.printer,
+                             e.detail);
   if (r.controller_pid > 0)
     std::cout << fmt::format("controller: running (pid {})\n", r.controller_pid);
   else if (r.controller_pid < 0)
     std::cout << "controller: running (pid unknown)\n";
-  std::cout << fmt::format("{} done, {} failed, {} cancelled, {} waiting", r.done, r.failed, r.cancelled, r.queued);
+  std::cout << fmt::format("{} done, {} failed, {} cancelled, {} waiting", r.done, r.failed, r.cancelled,
+                           r.queued);
   if (r.running) std::cout << fmt::format(", {} running", r.running);
   if (r.interrupted)
-    std::cout << fmt::format(", {} interrupted (resumed or cancelled by the next `workcell run`)", r.interrupted);
+    std::cout << fmt::format(", {} interrupted (resumed or cancelled by the next `workcell run`)",
+                             r.interrupted);
   std::cout << '\n';
 }
 
@@ -280,9 +291,10 @@ int run_cancel(const WorkcellOptions& o) {
     return Ok;
   }
   if (!ticket->controller_running) {
-    std::cout << fmt::format("{}: no controller is running; the next `workcell run` turns the printer's heaters and "
-                             "motors off instead of resuming it\n",
-                             ticket->job);
+    std::cout << fmt::format(
+        "{}: no controller is running; the next `workcell run` turns the printer's heaters and "
+        "motors off instead of resuming it\n",
+        ticket->job);
     return Ok;
   }
   const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(o.wait_s);
@@ -292,15 +304,16 @@ int run_cancel(const WorkcellOptions& o) {
     for (const auto& j : status->jobs) {
       if (j.name != ticket->job) continue;
       if (j.state == devices::JournalJobState::Queued || j.state == devices::JournalJobState::Printing) break;
-      std::cout << fmt::format("{}: {} at command {} of {}{}\n", j.name, devices::to_string(j.state), j.next_index,
-                               j.command_count, j.message.empty() ? "" : " (" + j.message + ")");
+      std::cout << fmt::format("{}: {} at command {} of {}{}\n", j.name, devices::to_string(j.state),
+                               j.next_index, j.command_count,
+                               j.message.empty() ? "" : " (" + j.message + ")");
       return j.state == devices::JournalJobState::Cancelled ? Ok : DeviceFailure;
     }
     if (std::chrono::steady_clock::now() >= until) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
-  std::cout << fmt::format("{}: cancel requested; the controller has not stopped it within {:.0f} s\n", ticket->job,
-                           o.wait_s);
+  std::cout << fmt::format("{}: cancel requested; the controller has not stopped it within {:.0f} s\n",
+                           ticket->job, o.wait_s);
   return DeviceFailure;
 }
 
@@ -315,8 +328,8 @@ int run_sim_printer(const WorkcellOptions& o) {
   if (!printer) return report({core::ErrorCode::InvalidArgument, o.file + ": no printer named " + o.printer});
   if (printer->sim_json.empty() || printer->port.empty())
     return report({core::ErrorCode::InvalidArgument,
-                   fmt::format("{}: printer {} needs both \"sim\" and \"port\" (the link path) to run apart", o.file,
-                               o.printer)});
+                   fmt::format("{}: printer {} needs both \"sim\" and \"port\" (the link path) to run apart",
+                               o.file, o.printer)});
   auto params = sim_params(*cell, *printer);
   if (!params) return report(params.error());
   params->link_path = printer->port;
@@ -334,29 +347,34 @@ int run_sim_printer(const WorkcellOptions& o) {
 }
 
 void add_workcell_command(CLI::App& root, Runner& chosen) {
-  auto* cmd = root.add_subcommand("workcell", "Run several printers from a workcell file, with a crash-safe journal");
+  auto* cmd =
+      root.add_subcommand("workcell", "Run several printers from a workcell file, with a crash-safe journal");
   cmd->require_subcommand(1);
 
   auto run_opts = std::make_shared<WorkcellOptions>();
-  auto* run = cmd->add_subcommand("run", "Print every queued job on the printers that fit it; resume after a crash");
+  auto* run =
+      cmd->add_subcommand("run", "Print every queued job on the printers that fit it; resume after a crash");
   run->add_option("file", run_opts->file, "Workcell file (JSON)")->required()->check(input_file());
-  run->add_option("--on-interrupted", run_opts->on_interrupted,
-                  "Jobs the previous controller left streaming: resume (exactly where the printer is, when it can "
-                  "say) or cancel")
+  run->add_option(
+         "--on-interrupted", run_opts->on_interrupted,
+         "Jobs the previous controller left streaming: resume (exactly where the printer is, when it can "
+         "say) or cancel")
       ->check(CLI::IsMember({"resume", "cancel"}));
   run->add_flag("--json", run_opts->json, "Print the final report as JSON");
   run->callback([&chosen, run_opts] { chosen = [run_opts] { return run_workcell(*run_opts); }; });
 
   auto status_opts = std::make_shared<WorkcellOptions>();
-  auto* status = cmd->add_subcommand("status", "Show the journal: every job, the line each printer reached, events");
+  auto* status =
+      cmd->add_subcommand("status", "Show the journal: every job, the line each printer reached, events");
   status->add_option("file", status_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   status->add_flag("--json", status_opts->json, "Print as JSON");
   status->callback([&chosen, status_opts] { chosen = [status_opts] { return run_status(*status_opts); }; });
 
   auto cancel_opts = std::make_shared<WorkcellOptions>();
   auto* cancel = cmd->add_subcommand(
-      "cancel", "Cancel a job (by name, or whatever --printer is printing): the running controller drains it, turns "
-                "the heaters and fan off, parks and turns the motors off; it is never resumed or reprinted");
+      "cancel",
+      "Cancel a job (by name, or whatever --printer is printing): the running controller drains it, turns "
+      "the heaters and fan off, parks and turns the motors off; it is never resumed or reprinted");
   cancel->add_option("file", cancel_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   cancel->add_option("job", cancel_opts->job, "Job name (as in `workcell status`)");
   cancel->add_option("--printer", cancel_opts->printer, "Cancel the job printing on this printer instead");
@@ -366,8 +384,10 @@ void add_workcell_command(CLI::App& root, Runner& chosen) {
   cancel->callback([&chosen, cancel_opts] { chosen = [cancel_opts] { return run_cancel(*cancel_opts); }; });
 
   auto sim_opts = std::make_shared<WorkcellOptions>();
-  auto* simc = cmd->add_subcommand("sim", "Run one \"sim\" printer of the file as a separate process (its pty linked "
-                                          "at the printer's port) until SIGINT/SIGTERM");
+  auto* simc =
+      cmd->add_subcommand("sim",
+                          "Run one \"sim\" printer of the file as a separate process (its pty linked "
+                          "at the printer's port) until SIGINT/SIGTERM");
   simc->add_option("file", sim_opts->file, "Workcell file (JSON)")->required()->check(input_file());
   simc->add_option("printer", sim_opts->printer, "Printer name")->required();
   simc->add_option("--record", sim_opts->record, "Write the print record (JSON lines) here on exit")

@@ -23,7 +23,9 @@ namespace {
 std::atomic<bool> g_interrupted{false};
 std::atomic<bool> g_verbose{false};
 
-extern "C" void on_sigint(int) { g_interrupted.store(true); }
+extern "C" void on_sigint(int) {
+  g_interrupted.store(true);
+}
 
 double now_s() {
   using namespace std::chrono;
@@ -67,9 +69,12 @@ int exit_code(core::ErrorCode code) {
     case ErrorCode::Io:
       return BadInput;
     case ErrorCode::Device:
-    case ErrorCode::Timeout: return DeviceFailure;
-    case ErrorCode::Cancelled: return Interrupted;
-    case ErrorCode::Internal: return Internal;
+    case ErrorCode::Timeout:
+      return DeviceFailure;
+    case ErrorCode::Cancelled:
+      return Interrupted;
+    case ErrorCode::Internal:
+      return Internal;
   }
   return Internal;
 }
@@ -233,7 +238,9 @@ void TerminalProgress::update(std::string_view stage, double fraction) {
   drawn_ = true;
 }
 
-bool TerminalProgress::cancelled() const { return g_interrupted.load(); }
+bool TerminalProgress::cancelled() const {
+  return g_interrupted.load();
+}
 
 void TerminalProgress::finish() {
   std::lock_guard lock(mutex_);

@@ -1,9 +1,12 @@
-# One Catch2 binary per module; the include-rule and test-name checks.
+# One Catch2 binary per module; the include-rule, test-name and format checks.
 add_test(NAME include_rules
   COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_includes.cmake)
 
 add_test(NAME test_names
   COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_test_names.cmake)
+
+add_test(NAME format
+  COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_format.cmake)
 
 # Every subcommand's --help, bad inputs, bad configs and usage errors: one line, the documented exit code.
 add_test(NAME cli_acceptance

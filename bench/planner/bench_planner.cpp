@@ -42,7 +42,9 @@ double peak_rss_mb() {
 }
 
 // Linux ≥ 4.0: writing 5 to clear_refs resets VmHWM to the current resident size.
-void reset_peak_rss() { std::ofstream("/proc/self/clear_refs") << "5"; }
+void reset_peak_rss() {
+  std::ofstream("/proc/self/clear_refs") << "5";
+}
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -59,12 +61,18 @@ int main(int argc, char** argv) {
   params.compare_unweighted = false;
   std::vector<std::pair<std::string, bool>> models;
   for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--runs") && i + 1 < argc) runs = std::max(1, std::atoi(argv[++i]));
-    else if (!std::strcmp(argv[i], "--repair")) repair = true;
-    else if (!std::strcmp(argv[i], "--compare-unweighted")) params.compare_unweighted = true;
-    else if (!std::strcmp(argv[i], "--no-solids")) solids = false;
-    else if (!std::strcmp(argv[i], "--voxel") && i + 1 < argc) params.solids.voxel_mm = std::atof(argv[++i]);
-    else models.emplace_back(argv[i], repair);
+    if (!std::strcmp(argv[i], "--runs") && i + 1 < argc)
+      runs = std::max(1, std::atoi(argv[++i]));
+    else if (!std::strcmp(argv[i], "--repair"))
+      repair = true;
+    else if (!std::strcmp(argv[i], "--compare-unweighted"))
+      params.compare_unweighted = true;
+    else if (!std::strcmp(argv[i], "--no-solids"))
+      solids = false;
+    else if (!std::strcmp(argv[i], "--voxel") && i + 1 < argc)
+      params.solids.voxel_mm = std::atof(argv[++i]);
+    else
+      models.emplace_back(argv[i], repair);
   }
   if (models.empty()) {
     models.emplace_back(std::string(MOLDCELL_MODELS_DIR) + "/real/stl/dragon.stl", true);
@@ -149,35 +157,41 @@ int main(int argc, char** argv) {
                 last.target_edge_mm);
     std::printf("  volume vertices    %zu\n", last.volume.volume.points.size());
     std::printf("  tets               %zu\n", tets);
-    std::printf("  cut edges          %zu parting, %zu additional\n", last.parting_edges, last.additional_edges);
+    std::printf("  cut edges          %zu parting, %zu additional\n", last.parting_edges,
+                last.additional_edges);
     std::printf("  pieces             %zu (%s)\n", last.quality.topology.pieces.size(),
                 last.quality.topology.all_balls() ? "all balls" : "NOT all balls");
     const auto& c = last.completion;
-    std::printf("  completion         %zu of %zu additional edges pruned (%zu of %zu patches), %zu floating "
-                "pieces merged (%zu left), %zu handles in %zu pieces cut with %zu edges (%zu forced)\n",
-                c.pruned_edges, c.paper_edges, c.pruned_patches, c.paper_patches, c.merged_pieces,
-                c.unmerged_floating_pieces, c.handles, c.pieces_with_handles, c.completion_edges, c.forced_vertices);
+    std::printf(
+        "  completion         %zu of %zu additional edges pruned (%zu of %zu patches), %zu floating "
+        "pieces merged (%zu left), %zu handles in %zu pieces cut with %zu edges (%zu forced)\n",
+        c.pruned_edges, c.paper_edges, c.pruned_patches, c.paper_patches, c.merged_pieces,
+        c.unmerged_floating_pieces, c.handles, c.pieces_with_handles, c.completion_edges, c.forced_vertices);
     const auto& q = last.quality;
     std::printf("  membrane area      %.3f x object (parting %.0f, additional %.0f, completion %.0f mm2)\n",
                 q.membrane_area_ratio, q.parting_area_mm2, q.additional_area_mm2, q.completion_area_mm2);
     std::printf("  median angle at M  %.1f deg", q.median_angle_deg);
-    if (q.median_angle_unweighted_deg >= 0) std::printf(" (unweighted paths %.1f deg)", q.median_angle_unweighted_deg);
+    if (q.median_angle_unweighted_deg >= 0)
+      std::printf(" (unweighted paths %.1f deg)", q.median_angle_unweighted_deg);
     std::printf("\n  median of %d runs:        seconds   s per M tets\n", runs);
     for (const auto& stage : order) {
       const double t = median(times[stage]);
       std::printf("    %-22s %8.3f %8.3f\n", stage.c_str(), t, t / (tets * 1e-6));
     }
     if (solids) {
-      std::printf("  mold solids at %.3f mm voxels: %zu triangles in six parts, checks %s\n", voxel, triangles,
-                  checks_pass ? "pass" : "FAIL");
+      std::printf("  mold solids at %.3f mm voxels: %zu triangles in six parts, checks %s\n", voxel,
+                  triangles, checks_pass ? "pass" : "FAIL");
       for (const auto& f : failures) std::printf("    failed: %s\n", f.c_str());
       std::printf("  median of %d runs:        seconds\n", runs);
-      for (const auto& stage : solid_order) std::printf("    %-34s %8.3f\n", stage.c_str(), median(times[stage]));
+      for (const auto& stage : solid_order)
+        std::printf("    %-34s %8.3f\n", stage.c_str(), median(times[stage]));
     }
     const double rss = peak_rss_mb();
-    std::printf("  peak RSS            %.0f MB (%.2f GB per million tets)\n", rss, rss / 1024.0 / (tets * 1e-6));
+    std::printf("  peak RSS            %.0f MB (%.2f GB per million tets)\n", rss,
+                rss / 1024.0 / (tets * 1e-6));
     double load[3] = {0, 0, 0};
-    if (getloadavg(load, 3) == 3) std::printf("  load average        %.2f %.2f %.2f\n", load[0], load[1], load[2]);
+    if (getloadavg(load, 3) == 3)
+      std::printf("  load average        %.2f %.2f %.2f\n", load[0], load[1], load[2]);
   }
   return 0;
 }

@@ -28,7 +28,9 @@
 
 namespace {
 
-double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
 
 double process_cpu_s() {
   rusage u{};
@@ -89,7 +91,8 @@ struct Client {
     std::size_t off = 0;
     while (off < s.size()) {
       const ssize_t w = ::write(fd, s.data() + off, s.size() - off);
-      if (w > 0) off += static_cast<std::size_t>(w);
+      if (w > 0)
+        off += static_cast<std::size_t>(w);
       else {
         pollfd p{fd, POLLOUT, 0};
         ::poll(&p, 1, 100);
@@ -115,7 +118,8 @@ struct Client {
     while (acked < lines) {
       while (sent < lines && sent - acked < window) {
         ++sent;
-        write_all(frame(sent, fmt::format("G1 X{:.3f} Y{:.3f} E0.01234", 50 + (sent % 100) * 0.5, 60.0 + static_cast<double>(sent % 37))));
+        write_all(frame(sent, fmt::format("G1 X{:.3f} Y{:.3f} E0.01234", 50 + (sent % 100) * 0.5,
+                                          60.0 + static_cast<double>(sent % 37))));
       }
       if (!next_line(l, 10)) return;
       if (l.rfind("ok", 0) == 0) ++acked;
@@ -152,7 +156,8 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "%s\n", s.error().message.c_str());
       return 1;
     }
-    if (!clients[static_cast<std::size_t>(i)].open_port((*s)->port_path()) || !clients[static_cast<std::size_t>(i)].handshake()) {
+    if (!clients[static_cast<std::size_t>(i)].open_port((*s)->port_path()) ||
+        !clients[static_cast<std::size_t>(i)].handshake()) {
       std::fprintf(stderr, "printer %d: no handshake\n", i);
       return 1;
     }
@@ -183,18 +188,22 @@ int main(int argc, char** argv) {
     line_bytes += c.bytes;
   }
   const double sim_cpu = (process_cpu_s() - cpu0 - client_cpu) / wall;
-  const double bytes_per_line = done ? static_cast<double>(line_bytes) / (static_cast<double>(lines) * done) : 0;
+  const double bytes_per_line =
+      done ? static_cast<double>(line_bytes) / (static_cast<double>(lines) * done) : 0;
   const double wire_limit = baud / 10.0 / bytes_per_line;
-  std::printf("printers %d, %ld lines each, %d baud, window %d, ADVANCED_OK %s\n", printers, lines, baud, window,
-              advanced_ok ? "on" : "off");
-  std::printf("idle: simulators use %.3f of a core in total (%.4f per printer)\n", idle_cpu, idle_cpu / printers);
-  std::printf("streaming: %d/%d finished in %.2f s; %.0f lines/s per printer (min %.0f), wire limit %.0f lines/s "
-              "(%.1f bytes per line) = %.1f %%\n",
-              done, printers, wall, done ? rate_sum / done : 0.0, done ? rate_min : 0.0, wire_limit, bytes_per_line,
-              done ? 100 * rate_sum / done / wire_limit : 0.0);
-  std::printf("streaming: simulators use %.3f of a core in total (%.4f per printer), %.0f lines/s in total; "
-              "clients %.3f of a core\n",
-              sim_cpu, sim_cpu / printers, done ? rate_sum : 0.0, client_cpu / wall);
+  std::printf("printers %d, %ld lines each, %d baud, window %d, ADVANCED_OK %s\n", printers, lines, baud,
+              window, advanced_ok ? "on" : "off");
+  std::printf("idle: simulators use %.3f of a core in total (%.4f per printer)\n", idle_cpu,
+              idle_cpu / printers);
+  std::printf(
+      "streaming: %d/%d finished in %.2f s; %.0f lines/s per printer (min %.0f), wire limit %.0f lines/s "
+      "(%.1f bytes per line) = %.1f %%\n",
+      done, printers, wall, done ? rate_sum / done : 0.0, done ? rate_min : 0.0, wire_limit, bytes_per_line,
+      done ? 100 * rate_sum / done / wire_limit : 0.0);
+  std::printf(
+      "streaming: simulators use %.3f of a core in total (%.4f per printer), %.0f lines/s in total; "
+      "clients %.3f of a core\n",
+      sim_cpu, sim_cpu / printers, done ? rate_sum : 0.0, client_cpu / wall);
   for (auto& s : sims) s->stop();
   return done == printers ? 0 : 1;
 }

@@ -64,8 +64,8 @@ double pacing_cpu(int printers, double rate, double seconds) {
   return per_s;
 }
 
-int paced(int printers, double rate, double seconds, const std::filesystem::path& path, const std::string& sync,
-          double baseline) {
+int paced(int printers, double rate, double seconds, const std::filesystem::path& path,
+          const std::string& sync, double baseline) {
   std::filesystem::remove(path);
   JournalParams params;
   params.synchronous = sync;
@@ -78,7 +78,8 @@ int paced(int printers, double rate, double seconds, const std::filesystem::path
   const std::size_t lines = static_cast<std::size_t>(rate * seconds) + 1;
   constexpr std::size_t reserve_ahead = 512;
   for (int p = 0; p < printers; ++p) {
-    if (!jr.add_job(job(p, lines)) || !jr.start_job(job(p, lines).name, fmt::format("p{}", p), 0, reserve_ahead))
+    if (!jr.add_job(job(p, lines)) ||
+        !jr.start_job(job(p, lines).name, fmt::format("p{}", p), 0, reserve_ahead))
       return 1;
   }
   const double c0 = cpu_s(), w0 = wall_s();
@@ -104,12 +105,13 @@ int paced(int printers, double rate, double seconds, const std::filesystem::path
   if (!jr.flush()) return 1;
   const double cpu = cpu_s() - c0, wall = wall_s() - w0;
   const auto s = jr.stats();
-  fmt::print("synchronous={:<6} {} printers x {:.0f} lines/s for {:.1f} s: {:.3f} CPU s per wall s, "
-             "journal share {:.1f}% of one core; {} acks, {} batches ({:.1f}/s), {} rows, "
-             "{} reservations, {:.3f} s in commits ({:.0f} us per commit, wall)\n",
-             sync, printers, rate, wall, cpu / wall, 100 * (cpu / wall - baseline), s.acknowledgements, s.batches,
-             s.batches / wall, s.rows_written, s.reservations, s.commit_s,
-             1e6 * s.commit_s / std::max<double>(1, static_cast<double>(s.batches + s.reservations)));
+  fmt::print(
+      "synchronous={:<6} {} printers x {:.0f} lines/s for {:.1f} s: {:.3f} CPU s per wall s, "
+      "journal share {:.1f}% of one core; {} acks, {} batches ({:.1f}/s), {} rows, "
+      "{} reservations, {:.3f} s in commits ({:.0f} us per commit, wall)\n",
+      sync, printers, rate, wall, cpu / wall, 100 * (cpu / wall - baseline), s.acknowledgements, s.batches,
+      s.batches / wall, s.rows_written, s.reservations, s.commit_s,
+      1e6 * s.commit_s / std::max<double>(1, static_cast<double>(s.batches + s.reservations)));
   return 0;
 }
 
@@ -124,8 +126,8 @@ int unpaced(const std::filesystem::path& path) {
   for (std::size_t i = 0; i < lines; ++i) jr.acknowledged("job0", i, i);
   if (!jr.flush()) return 1;
   const double wall = wall_s() - w0;
-  fmt::print("unpaced: {} acknowledgements in {:.3f} s = {:.2f} M/s on one thread ({:.3f} CPU s)\n", lines, wall,
-             lines / wall / 1e6, cpu_s() - c0);
+  fmt::print("unpaced: {} acknowledgements in {:.3f} s = {:.2f} M/s on one thread ({:.3f} CPU s)\n", lines,
+             wall, lines / wall / 1e6, cpu_s() - c0);
   return 0;
 }
 

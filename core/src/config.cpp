@@ -125,7 +125,8 @@ class JsonReader final : public FieldVisitor {
     for (const auto& [k, _] : j_.items())
       if (!known_.count(k)) unknown_.push_back(qualified(k.c_str()));
     if (!unknown_.empty())
-      problems_.push_back(fmt::format("unknown key{} {}", unknown_.size() > 1 ? "s" : "", fmt::join(unknown_, ", ")));
+      problems_.push_back(
+          fmt::format("unknown key{} {}", unknown_.size() > 1 ? "s" : "", fmt::join(unknown_, ", ")));
   }
 
  private:
@@ -156,7 +157,9 @@ class JsonWriter final : public FieldVisitor {
   void field(const char* key, int& value, Bounds) override { out_[key] = value; }
   void field(const char* key, bool& value) override { out_[key] = value; }
   void field(const char* key, std::string& value) override { out_[key] = value; }
-  void choice(const char* key, std::string& value, const std::vector<std::string>&) override { out_[key] = value; }
+  void choice(const char* key, std::string& value, const std::vector<std::string>&) override {
+    out_[key] = value;
+  }
   void field(const char* key, std::vector<double>& value, Bounds) override { out_[key] = value; }
   void object(const char* key, const std::function<void(FieldVisitor&)>& body) override {
     nlohmann::json sub;
@@ -178,7 +181,8 @@ Result<void> apply_json(const nlohmann::json& j, const std::function<void(FieldV
   JsonReader reader(j, "", problems);
   describe_fn(reader);
   reader.report_unknown();
-  if (!problems.empty()) return fail(ErrorCode::Config, fmt::format("{}: {}", context, fmt::join(problems, "; ")));
+  if (!problems.empty())
+    return fail(ErrorCode::Config, fmt::format("{}: {}", context, fmt::join(problems, "; ")));
   return {};
 }
 

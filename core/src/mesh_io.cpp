@@ -22,7 +22,9 @@ namespace {
 
 using Bytes = std::span<const std::byte>;
 
-std::string_view as_text(Bytes b) { return {reinterpret_cast<const char*>(b.data()), b.size()}; }
+std::string_view as_text(Bytes b) {
+  return {reinterpret_cast<const char*>(b.data()), b.size()};
+}
 
 bool is_gzip(Bytes b) {
   return b.size() >= 2 && b[0] == std::byte{0x1f} && b[1] == std::byte{0x8b};
@@ -30,7 +32,8 @@ bool is_gzip(Bytes b) {
 
 Result<std::vector<std::byte>> gunzip(Bytes in, std::size_t max_bytes, const std::string& name) {
   z_stream s{};
-  if (inflateInit2(&s, 15 + 32) != Z_OK) return fail(ErrorCode::Internal, name + ": zlib failed to initialise");
+  if (inflateInit2(&s, 15 + 32) != Z_OK)
+    return fail(ErrorCode::Internal, name + ": zlib failed to initialise");
   std::vector<std::byte> out;
   out.resize(std::max<std::size_t>(in.size() * 4, 1 << 16));
   s.next_in = reinterpret_cast<Bytef*>(const_cast<std::byte*>(in.data()));
@@ -53,8 +56,7 @@ Result<std::vector<std::byte>> gunzip(Bytes in, std::size_t max_bytes, const std
   }
   const auto total = s.total_out;
   inflateEnd(&s);
-  if (rc != Z_STREAM_END)
-    return fail(ErrorCode::Parse, name + ": the gzip stream is corrupt or truncated");
+  if (rc != Z_STREAM_END) return fail(ErrorCode::Parse, name + ": the gzip stream is corrupt or truncated");
   out.resize(total);
   return out;
 }
@@ -138,8 +140,9 @@ std::optional<long long> parse_int(std::string_view s) {
 }
 
 bool iequals(std::string_view a, std::string_view b) {
-  return a.size() == b.size() &&
-         std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) { return std::tolower(x) == std::tolower(y); });
+  return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
+           return std::tolower(x) == std::tolower(y);
+         });
 }
 
 // Collects triangles, dropping those with non-finite or out-of-range vertices, and records how
@@ -149,7 +152,8 @@ struct SoupBuilder {
   std::size_t non_finite_dropped = 0;
 
   void add_polygon(std::span<const std::uint32_t> poly) {
-    for (std::size_t i = 1; i + 1 < poly.size(); ++i) mesh.triangles.push_back({poly[0], poly[i], poly[i + 1]});
+    for (std::size_t i = 1; i + 1 < poly.size(); ++i)
+      mesh.triangles.push_back({poly[0], poly[i], poly[i + 1]});
   }
 
   /// Removes triangles touching a non-finite vertex.
@@ -165,13 +169,15 @@ struct SoupBuilder {
   }
 };
 
-Result<void> finish(SoupBuilder& b, ReadMeshResult& r, const std::string& name, const ReadMeshParams& params) {
+Result<void> finish(SoupBuilder& b, ReadMeshResult& r, const std::string& name,
+                    const ReadMeshParams& params) {
   std::size_t bad_vertices = 0;
   for (const auto& v : b.mesh.vertices) bad_vertices += !is_finite(v);
   if (bad_vertices > 0) {
     if (!params.drop_non_finite)
-      return fail(ErrorCode::Parse, fmt::format("{}: {} vertices have non-finite coordinates (NaN or infinity)",
-                                                name, bad_vertices));
+      return fail(
+          ErrorCode::Parse,
+          fmt::format("{}: {} vertices have non-finite coordinates (NaN or infinity)", name, bad_vertices));
     b.drop_non_finite();
     if (b.non_finite_dropped > 0)
       r.warnings.push_back(fmt::format("dropped {} triangles with non-finite coordinates (NaN or infinity)",
@@ -180,7 +186,8 @@ Result<void> finish(SoupBuilder& b, ReadMeshResult& r, const std::string& name, 
   r.file_vertices = b.mesh.vertices.size();
   r.mesh = std::move(b.mesh);
   compact_vertices(r.mesh);
-  if (r.mesh.triangles.empty()) return fail(ErrorCode::InvalidMesh, name + ": the file contains no usable triangles");
+  if (r.mesh.triangles.empty())
+    return fail(ErrorCode::InvalidMesh, name + ": the file contains no usable triangles");
   return {};
 }
 
@@ -216,8 +223,8 @@ Result<SoupBuilder> read_stl_binary(Bytes b, ReadMeshResult& r, const std::strin
                                      available, available));
     count = available;
   } else if (declared < available) {
-    r.warnings.push_back(fmt::format("the header says {} triangles but {} bytes follow them; read {}", declared,
-                                     b.size() - 84 - 50 * std::size_t{declared}, declared));
+    r.warnings.push_back(fmt::format("the header says {} triangles but {} bytes follow them; read {}",
+                                     declared, b.size() - 84 - 50 * std::size_t{declared}, declared));
   }
   SoupBuilder sb;
   sb.mesh.vertices.reserve(count * 3);
@@ -245,8 +252,9 @@ Result<SoupBuilder> read_stl_ascii(Bytes b, const std::string& name) {
   auto expect = [&](std::string_view want) -> Result<void> {
     const auto tok = c.token();
     if (!iequals(tok, want))
-      return fail(ErrorCode::Parse, fmt::format("{}: line {}: expected \"{}\" but found \"{}\"", name, c.line(), want,
-                                                tok.empty() ? "end of file" : std::string(tok)));
+      return fail(ErrorCode::Parse,
+                  fmt::format("{}: line {}: expected \"{}\" but found \"{}\"", name, c.line(), want,
+                              tok.empty() ? "end of file" : std::string(tok)));
     return {};
   };
   while (true) {
@@ -272,8 +280,9 @@ Result<SoupBuilder> read_stl_ascii(Bytes b, const std::string& name) {
       const auto t = c.token();
       if (iequals(t, "endloop")) break;
       if (!iequals(t, "vertex"))
-        return fail(ErrorCode::Parse, fmt::format("{}: line {}: expected \"vertex\" or \"endloop\" but found \"{}\"",
-                                                  name, c.line(), t.empty() ? "end of file" : std::string(t)));
+        return fail(ErrorCode::Parse,
+                    fmt::format("{}: line {}: expected \"vertex\" or \"endloop\" but found \"{}\"", name,
+                                c.line(), t.empty() ? "end of file" : std::string(t)));
       Vec3 v;
       for (int k = 0; k < 3; ++k) {
         const auto num = c.token();
@@ -288,7 +297,8 @@ Result<SoupBuilder> read_stl_ascii(Bytes b, const std::string& name) {
     }
     if (auto e = expect("endfacet"); !e) return tl::unexpected(e.error());
     if (poly.size() < 3)
-      return fail(ErrorCode::Parse, fmt::format("{}: line {}: a facet has fewer than 3 vertices", name, c.line()));
+      return fail(ErrorCode::Parse,
+                  fmt::format("{}: line {}: a facet has fewer than 3 vertices", name, c.line()));
     sb.add_polygon(poly);
   }
   return sb;
@@ -314,8 +324,8 @@ Result<SoupBuilder> read_obj(Bytes b, const std::string& name) {
         const auto t = c.token_on_line();
         const auto d = parse_double(t);
         if (!d)
-          return fail(ErrorCode::Parse,
-                      fmt::format("{}: line {}: vertex coordinate \"{}\" is not a number", name, c.line(), t));
+          return fail(ErrorCode::Parse, fmt::format("{}: line {}: vertex coordinate \"{}\" is not a number",
+                                                    name, c.line(), t));
         v[k] = *d;
       }
       sb.mesh.vertices.push_back(v);
@@ -333,7 +343,8 @@ Result<SoupBuilder> read_obj(Bytes b, const std::string& name) {
         ++f.count;
       }
       if (f.count < 3)
-        return fail(ErrorCode::Parse, fmt::format("{}: line {}: a face has fewer than 3 vertices", name, c.line()));
+        return fail(ErrorCode::Parse,
+                    fmt::format("{}: line {}: a face has fewer than 3 vertices", name, c.line()));
       faces.push_back(f);
     }
     c.rest_of_line();
@@ -346,8 +357,8 @@ Result<SoupBuilder> read_obj(Bytes b, const std::string& name) {
       const long long r = refs[f.first + i];
       if (r < 0 || r >= nv)
         return fail(ErrorCode::Parse,
-                    fmt::format("{}: line {}: face refers to vertex {} but the file defines {} vertices", name,
-                                f.line, r + 1, nv));
+                    fmt::format("{}: line {}: face refers to vertex {} but the file defines {} vertices",
+                                name, f.line, r + 1, nv));
       poly.push_back(static_cast<std::uint32_t>(r));
     }
     sb.add_polygon(poly);
@@ -372,7 +383,8 @@ Result<SoupBuilder> read_off(Bytes b, const std::string& name) {
   if (magic.find("OFF") == std::string_view::npos)
     return fail(ErrorCode::Parse, name + ": not an OFF file (no OFF header)");
   if (magic.find('4') != std::string_view::npos || magic.find('n') != std::string_view::npos)
-    return fail(ErrorCode::Unsupported, fmt::format("{}: the {} variant of OFF is not supported", name, magic));
+    return fail(ErrorCode::Unsupported,
+                fmt::format("{}: the {} variant of OFF is not supported", name, magic));
   const bool colours = magic.find('C') != std::string_view::npos;
   const bool normals = magic.find('N') != std::string_view::npos;
   const bool texcoords = magic.find("ST") != std::string_view::npos;
@@ -384,10 +396,11 @@ Result<SoupBuilder> read_off(Bytes b, const std::string& name) {
   if (!nv || !nf || !ne || *nv < 0 || *nf < 0)
     return fail(ErrorCode::Parse, name + ": the OFF header counts are not numbers");
   // Each vertex needs at least 6 bytes of text, each face 8: refuse counts the file cannot hold.
-  if (static_cast<unsigned long long>(*nv) > b.size() / 6 || static_cast<unsigned long long>(*nf) > b.size() / 8)
+  if (static_cast<unsigned long long>(*nv) > b.size() / 6 ||
+      static_cast<unsigned long long>(*nf) > b.size() / 8)
     return fail(ErrorCode::Parse,
-                fmt::format("{}: the header declares {} vertices and {} faces, more than the file can hold", name,
-                            *nv, *nf));
+                fmt::format("{}: the header declares {} vertices and {} faces, more than the file can hold",
+                            name, *nv, *nf));
   SoupBuilder sb;
   sb.mesh.vertices.resize(static_cast<std::size_t>(*nv));
   const int extra = (normals ? 3 : 0) + (colours ? 4 : 0) + (texcoords ? 2 : 0);
@@ -395,7 +408,9 @@ Result<SoupBuilder> read_off(Bytes b, const std::string& name) {
     for (int k = 0; k < 3; ++k) {
       const auto tok = next();
       const auto d = parse_double(tok);
-      if (!d) return fail(ErrorCode::Parse, fmt::format("{}: line {}: \"{}\" is not a number", name, c.line(), tok));
+      if (!d)
+        return fail(ErrorCode::Parse,
+                    fmt::format("{}: line {}: \"{}\" is not a number", name, c.line(), tok));
       v[k] = *d;
     }
     if (extra > 0) c.rest_of_line();
@@ -411,8 +426,8 @@ Result<SoupBuilder> read_off(Bytes b, const std::string& name) {
       const auto it = next();
       const auto idx = parse_int(it);
       if (!idx || *idx < 0 || *idx >= *nv)
-        return fail(ErrorCode::Parse,
-                    fmt::format("{}: line {}: face index \"{}\" is outside 0..{}", name, c.line(), it, *nv - 1));
+        return fail(ErrorCode::Parse, fmt::format("{}: line {}: face index \"{}\" is outside 0..{}", name,
+                                                  c.line(), it, *nv - 1));
       poly.push_back(static_cast<std::uint32_t>(*idx));
     }
     c.rest_of_line();  // optional per-face colour
@@ -441,13 +456,17 @@ std::optional<PlyType> ply_type(std::string_view s) {
 int ply_size(PlyType t) {
   switch (t) {
     case PlyType::Int8:
-    case PlyType::UInt8: return 1;
+    case PlyType::UInt8:
+      return 1;
     case PlyType::Int16:
-    case PlyType::UInt16: return 2;
+    case PlyType::UInt16:
+      return 2;
     case PlyType::Int32:
     case PlyType::UInt32:
-    case PlyType::Float32: return 4;
-    case PlyType::Float64: return 8;
+    case PlyType::Float32:
+      return 4;
+    case PlyType::Float64:
+      return 8;
   }
   return 1;
 }
@@ -485,14 +504,40 @@ class PlyReader {
     const bool swap = (format_ == 2) != (std::endian::native == std::endian::big);
     if (swap) std::reverse(raw, raw + n);
     switch (t) {
-      case PlyType::Int8: return static_cast<double>(static_cast<std::int8_t>(raw[0]));
-      case PlyType::UInt8: return static_cast<double>(raw[0]);
-      case PlyType::Int16: { std::int16_t v; std::memcpy(&v, raw, 2); return v; }
-      case PlyType::UInt16: { std::uint16_t v; std::memcpy(&v, raw, 2); return v; }
-      case PlyType::Int32: { std::int32_t v; std::memcpy(&v, raw, 4); return v; }
-      case PlyType::UInt32: { std::uint32_t v; std::memcpy(&v, raw, 4); return v; }
-      case PlyType::Float32: { float v; std::memcpy(&v, raw, 4); return v; }
-      case PlyType::Float64: { double v; std::memcpy(&v, raw, 8); return v; }
+      case PlyType::Int8:
+        return static_cast<double>(static_cast<std::int8_t>(raw[0]));
+      case PlyType::UInt8:
+        return static_cast<double>(raw[0]);
+      case PlyType::Int16: {
+        std::int16_t v;
+        std::memcpy(&v, raw, 2);
+        return v;
+      }
+      case PlyType::UInt16: {
+        std::uint16_t v;
+        std::memcpy(&v, raw, 2);
+        return v;
+      }
+      case PlyType::Int32: {
+        std::int32_t v;
+        std::memcpy(&v, raw, 4);
+        return v;
+      }
+      case PlyType::UInt32: {
+        std::uint32_t v;
+        std::memcpy(&v, raw, 4);
+        return v;
+      }
+      case PlyType::Float32: {
+        float v;
+        std::memcpy(&v, raw, 4);
+        return v;
+      }
+      case PlyType::Float64: {
+        double v;
+        std::memcpy(&v, raw, 8);
+        return v;
+      }
     }
     return std::nullopt;
   }
@@ -564,8 +609,9 @@ Result<SoupBuilder> read_ply(Bytes b, ReadMeshResult& r, const std::string& name
     // Every element instance needs at least one byte per property (two for ASCII): refuse
     // counts that cannot fit before allocating anything for them.
     if (!e.properties.empty() && e.count > in.remaining_bytes() / e.properties.size())
-      return fail(ErrorCode::Parse, fmt::format("{}: the header declares {} {} elements, more than the file holds",
-                                                name, e.count, e.name));
+      return fail(ErrorCode::Parse,
+                  fmt::format("{}: the header declares {} {} elements, more than the file holds", name,
+                              e.count, e.name));
     const bool is_vertex = e.name == "vertex";
     const bool is_face = e.name == "face";
     const bool is_strip = e.name == "tristrips";
@@ -612,8 +658,9 @@ Result<SoupBuilder> read_ply(Bytes b, ReadMeshResult& r, const std::string& name
         if (is_face) {
           for (auto idx : poly)
             if (idx >= nv)
-              return fail(ErrorCode::Parse, fmt::format("{}: a face refers to vertex {} but the file has {} vertices",
-                                                        name, idx, nv));
+              return fail(
+                  ErrorCode::Parse,
+                  fmt::format("{}: a face refers to vertex {} but the file has {} vertices", name, idx, nv));
           if (poly.size() >= 3) sb.add_polygon(poly);
         } else {
           // Triangle strips: -1 restarts; the winding alternates along a strip.
@@ -623,7 +670,8 @@ Result<SoupBuilder> read_ply(Bytes b, ReadMeshResult& r, const std::string& name
             for (std::size_t j = start; j + 2 < k; ++j) {
               const auto a = poly[j], b2 = poly[j + 1], c2 = poly[j + 2];
               if (a >= nv || b2 >= nv || c2 >= nv)
-                return fail(ErrorCode::Parse, name + ": a triangle strip refers to a vertex that does not exist");
+                return fail(ErrorCode::Parse,
+                            name + ": a triangle strip refers to a vertex that does not exist");
               if (a == b2 || b2 == c2 || a == c2) continue;  // strip-joining degenerates
               if ((j - start) % 2 == 0)
                 sb.mesh.triangles.push_back({a, b2, c2});
@@ -650,12 +698,18 @@ std::string lower_ext(const std::filesystem::path& p) {
 
 std::string_view to_string(MeshFormat format) {
   switch (format) {
-    case MeshFormat::StlAscii: return "STL (ASCII)";
-    case MeshFormat::StlBinary: return "STL (binary)";
-    case MeshFormat::Obj: return "OBJ";
-    case MeshFormat::Off: return "OFF";
-    case MeshFormat::PlyAscii: return "PLY (ASCII)";
-    case MeshFormat::PlyBinary: return "PLY (binary)";
+    case MeshFormat::StlAscii:
+      return "STL (ASCII)";
+    case MeshFormat::StlBinary:
+      return "STL (binary)";
+    case MeshFormat::Obj:
+      return "OBJ";
+    case MeshFormat::Off:
+      return "OFF";
+    case MeshFormat::PlyAscii:
+      return "PLY (ASCII)";
+    case MeshFormat::PlyBinary:
+      return "PLY (binary)";
   }
   return "unknown";
 }
@@ -670,10 +724,12 @@ Result<std::vector<std::byte>> read_file_bytes(const std::filesystem::path& path
   if (!in) return fail(ErrorCode::FileNotFound, name + ": cannot open the file (permissions?)");
   const auto size = std::filesystem::file_size(path, ec);
   if (ec) return fail(ErrorCode::Io, name + ": cannot read the file size");
-  if (size > max_bytes) return fail(ErrorCode::Parse, fmt::format("{}: larger than {} bytes", name, max_bytes));
+  if (size > max_bytes)
+    return fail(ErrorCode::Parse, fmt::format("{}: larger than {} bytes", name, max_bytes));
   std::vector<std::byte> bytes(size);
   in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(size));
-  if (static_cast<std::uintmax_t>(in.gcount()) != size) return fail(ErrorCode::Io, name + ": reading failed part way");
+  if (static_cast<std::uintmax_t>(in.gcount()) != size)
+    return fail(ErrorCode::Io, name + ": reading failed part way");
   const bool gz = is_gzip(bytes);
   if (was_gzipped) *was_gzipped = gz;
   if (gz) return gunzip(bytes, max_bytes, name);
@@ -707,7 +763,8 @@ Result<ReadMeshResult> read_mesh_from_memory(std::span<const std::byte> input, c
     soup = read_stl_ascii(b, name);
   } else if (b.size() >= 84 && (b.size() - 84) % 50 == 0) {
     soup = read_stl_binary(b, r, name);
-  } else if (text.substr(first, 2) == "v " || text.substr(first, 1) == "#" || text.find("\nv ") != std::string_view::npos) {
+  } else if (text.substr(first, 2) == "v " || text.substr(first, 1) == "#" ||
+             text.find("\nv ") != std::string_view::npos) {
     // OBJ has no magic number: recognise it by its vertex statements.
     r.format = MeshFormat::Obj;
     soup = read_obj(b, name);
@@ -768,7 +825,8 @@ void write_obj(std::ostream& out, const Mesh& m) {
 
 void write_ply(std::ostream& out, const Mesh& m) {
   out << "ply\nformat binary_little_endian 1.0\ncomment written by moldcell\n"
-      << "element vertex " << m.vertices.size() << "\nproperty double x\nproperty double y\nproperty double z\n"
+      << "element vertex " << m.vertices.size()
+      << "\nproperty double x\nproperty double y\nproperty double z\n"
       << "element face " << m.triangles.size() << "\nproperty list uchar uint vertex_indices\nend_header\n";
   for (const auto& v : m.vertices)
     for (int k = 0; k < 3; ++k) put<double>(out, v[k]);
@@ -786,9 +844,12 @@ Result<void> write_mesh(const Mesh& mesh, const std::filesystem::path& path) {
     return fail(ErrorCode::InvalidArgument,
                 path.string() + ": unknown output format; use a .stl, .obj or .ply file name");
   std::ostringstream out(std::ios::binary);
-  if (ext == ".stl") write_stl(out, mesh);
-  else if (ext == ".obj") write_obj(out, mesh);
-  else write_ply(out, mesh);
+  if (ext == ".stl")
+    write_stl(out, mesh);
+  else if (ext == ".obj")
+    write_obj(out, mesh);
+  else
+    write_ply(out, mesh);
   return write_file_atomic(path, out.view());
 }
 

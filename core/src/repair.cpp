@@ -112,7 +112,9 @@ Mesh to_core(const SurfaceMesh& sm) {
   return m;
 }
 
-bool flawless(const MeshReport& r) { return r.verdict == Verdict::Ready; }
+bool flawless(const MeshReport& r) {
+  return r.verdict == Verdict::Ready;
+}
 
 // STL stores float32: round so that the checks below judge the mesh that will be written.
 void round_to_float(Mesh& m) {
@@ -121,7 +123,8 @@ void round_to_float(Mesh& m) {
 }
 
 // The CGAL part: soup repair, consistent orientation, stitching, degeneracies, holes.
-Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, std::vector<std::string>& actions) {
+Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params,
+                            std::vector<std::string>& actions) {
   std::vector<Point> points;
   points.reserve(input.vertices.size());
   for (const auto& v : input.vertices) points.emplace_back(v.x, v.y, v.z);
@@ -130,10 +133,13 @@ Result<Mesh> repair_surface(const Mesh& input, const RepairParams& params, std::
   for (const auto& t : input.triangles) polygons.push_back({t[0], t[1], t[2]});
 
   const std::size_t faces_before = polygons.size();
-  PMP::repair_polygon_soup(points, polygons, CGAL::parameters::erase_all_duplicates(false).require_same_orientation(false));
+  PMP::repair_polygon_soup(points, polygons,
+                           CGAL::parameters::erase_all_duplicates(false).require_same_orientation(false));
   if (polygons.size() != faces_before)
-    actions.push_back(fmt::format("removed {} degenerate or duplicate faces", faces_before - polygons.size()));
-  if (polygons.empty()) return fail(ErrorCode::Unrepairable, "nothing is left after removing degenerate faces");
+    actions.push_back(
+        fmt::format("removed {} degenerate or duplicate faces", faces_before - polygons.size()));
+  if (polygons.empty())
+    return fail(ErrorCode::Unrepairable, "nothing is left after removing degenerate faces");
 
   const std::size_t points_before = points.size();
   const bool manifold_soup = PMP::orient_polygon_soup(points, polygons);
@@ -684,7 +690,8 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
   if (!report) return tl::unexpected(report.error());
   stages.range(0.6, 1);
   if (const auto n = drop_flat_shells(work, *report, diagonal); n > 0) {
-    out.actions.push_back(fmt::format("removed {} dangling sheet{} that enclose no volume", n, n == 1 ? "" : "s"));
+    out.actions.push_back(
+        fmt::format("removed {} dangling sheet{} that enclose no volume", n, n == 1 ? "" : "s"));
     report = validate(work, vp, &stages);
     if (!report) return tl::unexpected(report.error());
   }
@@ -695,7 +702,8 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
   }
   if (params.fill_internal_voids && report->internal_voids > 0) {
     const auto n = drop_internal_voids(work, *report);
-    out.actions.push_back(fmt::format("filled {} sealed internal void{} (removed the inner shell)", n, n == 1 ? "" : "s"));
+    out.actions.push_back(
+        fmt::format("filled {} sealed internal void{} (removed the inner shell)", n, n == 1 ? "" : "s"));
     report = validate(work, vp, &stages);
     if (!report) return tl::unexpected(report.error());
   }
@@ -766,8 +774,9 @@ Result<RepairResult> repair(const Mesh& input, const RepairParams& params, Progr
         if (mend->rounds > 0) voxel_mend = *mend;
       }
       if (flawless(*vrep)) {
-        out.actions.push_back(fmt::format("rebuilt the surface from a {:.3f} mm voxel level set because {} remained",
-                                          attempt.voxel_mm, why));
+        out.actions.push_back(
+            fmt::format("rebuilt the surface from a {:.3f} mm voxel level set because {} remained",
+                        attempt.voxel_mm, why));
         if (voxel_mend) {
           out.actions.push_back(
               fmt::format("mended the voxel surface where it folded onto itself: cut out {} faces and "

@@ -57,7 +57,8 @@ bool pair_intersects(const Mesh& m, const std::vector<Point>& pts, std::uint32_t
       if (ia[i] >= 0) used_b[ia[i]] = 1;
     int free_b = 0;
     while (used_b[free_b]) ++free_b;
-    const auto p = a[static_cast<std::size_t>((free_a + 1) % 3)], q = a[static_cast<std::size_t>((free_a + 2) % 3)];
+    const auto p = a[static_cast<std::size_t>((free_a + 1) % 3)],
+               q = a[static_cast<std::size_t>((free_a + 2) % 3)];
     return shares_edge_and_overlaps(P(p), P(q), P(a[static_cast<std::size_t>(free_a)]),
                                     P(b[static_cast<std::size_t>(free_b)]));
   }
@@ -67,8 +68,10 @@ bool pair_intersects(const Mesh& m, const std::vector<Point>& pts, std::uint32_t
     int sa = 0;
     while (ia[sa] < 0) ++sa;
     const int sb = ia[sa];
-    const Segment opposite_a(P(a[static_cast<std::size_t>((sa + 1) % 3)]), P(a[static_cast<std::size_t>((sa + 2) % 3)]));
-    const Segment opposite_b(P(b[static_cast<std::size_t>((sb + 1) % 3)]), P(b[static_cast<std::size_t>((sb + 2) % 3)]));
+    const Segment opposite_a(P(a[static_cast<std::size_t>((sa + 1) % 3)]),
+                             P(a[static_cast<std::size_t>((sa + 2) % 3)]));
+    const Segment opposite_b(P(b[static_cast<std::size_t>((sb + 1) % 3)]),
+                             P(b[static_cast<std::size_t>((sb + 2) % 3)]));
     return CGAL::do_intersect(opposite_a, tb) || CGAL::do_intersect(opposite_b, ta);
   }
   return CGAL::do_intersect(ta, tb);
@@ -77,7 +80,7 @@ bool pair_intersects(const Mesh& m, const std::vector<Point>& pts, std::uint32_t
 }  // namespace
 
 Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs(const Mesh& mesh,
-                                                                                      Progress* progress) {
+                                                                                     Progress* progress) {
   std::vector<Point> pts;
   pts.reserve(mesh.vertices.size());
   for (const auto& v : mesh.vertices) pts.emplace_back(v.x, v.y, v.z);

@@ -58,7 +58,8 @@ std::size_t count_duplicate_faces(const Mesh& mesh) {
   return dup;
 }
 
-std::size_t count_nonmanifold_vertices(const Mesh& mesh, const std::vector<bool>& skip_face, const EdgeTable& edges) {
+std::size_t count_nonmanifold_vertices(const Mesh& mesh, const std::vector<bool>& skip_face,
+                                       const EdgeTable& edges) {
   // CSR vertex -> faces.
   const std::size_t nv = mesh.vertices.size();
   std::vector<std::uint32_t> offset(nv + 1, 0);

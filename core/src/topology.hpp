@@ -34,7 +34,8 @@ EdgeTable build_edge_table(const Mesh& mesh, const std::vector<bool>& skip_face)
 /// Faces whose sorted vertex triple equals an earlier face's.
 std::size_t count_duplicate_faces(const Mesh& mesh);
 /// Vertices whose incident faces form more than one edge-connected fan.
-std::size_t count_nonmanifold_vertices(const Mesh& mesh, const std::vector<bool>& skip_face, const EdgeTable& edges);
+std::size_t count_nonmanifold_vertices(const Mesh& mesh, const std::vector<bool>& skip_face,
+                                       const EdgeTable& edges);
 /// Boundary loops (vertex sequences) formed by the edges with a single face.
 std::vector<std::vector<std::uint32_t>> boundary_loops(const EdgeTable& edges);
 /// Component id per face, faces connected when they share an edge (faces in no edge get their own id).

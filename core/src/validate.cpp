@@ -22,9 +22,12 @@ void describe(ValidateParams& p, FieldVisitor& v) {
 
 std::string_view to_string(Verdict v) {
   switch (v) {
-    case Verdict::Ready: return "ready to mold";
-    case Verdict::Repairable: return "repairable";
-    case Verdict::Rejected: return "rejected";
+    case Verdict::Ready:
+      return "ready to mold";
+    case Verdict::Repairable:
+      return "repairable";
+    case Verdict::Rejected:
+      return "rejected";
   }
   return "rejected";
 }
@@ -260,20 +263,30 @@ namespace detail {
 
 std::vector<std::string> problem_list(const MeshReport& r) {
   std::vector<std::string> problems;
+  // "1 duplicate face", "2 duplicate faces".
+  auto count = [](long long n, std::string_view one, std::string_view many) {
+    return fmt::format("{} {}", n, n == 1 ? one : many);
+  };
   if (r.boundary_edges > 0)
-    problems.push_back(fmt::format("{} hole{} ({} boundary edges)", r.boundary_loops, r.boundary_loops == 1 ? "" : "s",
-                                   r.boundary_edges));
-  if (r.nonmanifold_edges > 0) problems.push_back(fmt::format("{} non-manifold edges", r.nonmanifold_edges));
-  if (r.nonmanifold_vertices > 0) problems.push_back(fmt::format("{} non-manifold vertices", r.nonmanifold_vertices));
+    problems.push_back(fmt::format("{} ({})", count(r.boundary_loops, "hole", "holes"),
+                                   count(r.boundary_edges, "boundary edge", "boundary edges")));
+  if (r.nonmanifold_edges > 0)
+    problems.push_back(count(r.nonmanifold_edges, "non-manifold edge", "non-manifold edges"));
+  if (r.nonmanifold_vertices > 0)
+    problems.push_back(count(r.nonmanifold_vertices, "non-manifold vertex", "non-manifold vertices"));
   if (r.inconsistent_edges > 0)
-    problems.push_back(fmt::format("{} inconsistently oriented edges", r.inconsistent_edges));
+    problems.push_back(
+        count(r.inconsistent_edges, "inconsistently oriented edge", "inconsistently oriented edges"));
   else if (r.oriented && !r.outward)
     problems.push_back("faces point inward");
   if (r.degenerate_repeated + r.degenerate_zero_area > 0)
-    problems.push_back(fmt::format("{} degenerate faces", r.degenerate_repeated + r.degenerate_zero_area));
-  if (r.duplicate_faces > 0) problems.push_back(fmt::format("{} duplicate faces", r.duplicate_faces));
+    problems.push_back(
+        count(r.degenerate_repeated + r.degenerate_zero_area, "degenerate face", "degenerate faces"));
+  if (r.duplicate_faces > 0)
+    problems.push_back(count(r.duplicate_faces, "duplicate face", "duplicate faces"));
   if (r.self_intersecting_pairs > 0)
-    problems.push_back(fmt::format("{} self-intersecting face pairs", r.self_intersecting_pairs));
+    problems.push_back(
+        count(r.self_intersecting_pairs, "self-intersecting face pair", "self-intersecting face pairs"));
   if (r.internal_voids > 0)
     problems.push_back(fmt::format("{} sealed internal void{} (cannot be cast)", r.internal_voids,
                                    r.internal_voids == 1 ? "" : "s"));
@@ -397,7 +410,8 @@ std::string format_report(const MeshReport& r, const std::string& name) {
         "  largest hole         {} edges, {:.1f} mm around, patch {:.1f} mm² ({:.1f}% of the surface){}\n",
         r.largest_hole_edges, r.largest_hole_perimeter_mm, r.largest_hole_area_mm2,
         100 * r.holes.front().patch_area_rel, r.holes.front().fillable ? "" : ", too large to fill");
-  out += fmt::format("  non-manifold         {} edges, {} vertices\n", r.nonmanifold_edges, r.nonmanifold_vertices);
+  out += fmt::format("  non-manifold         {} edges, {} vertices\n", r.nonmanifold_edges,
+                     r.nonmanifold_vertices);
   out += fmt::format("  orientation          {}\n",
                      r.oriented ? (r.outward ? "consistent, outward" : "consistent, inward")
                                 : fmt::format("inconsistent ({} edges)", r.inconsistent_edges));

@@ -53,7 +53,8 @@ Result<VoxelRemeshResult> voxel_remesh(const Mesh& mesh, double voxel_size_mm, d
     Interrupter interrupter{progress};
     if (progress) progress->update("voxel remesh", 0.1);
     openvdb::tools::QuadAndTriangleDataAdapter<openvdb::Vec3s, openvdb::Vec3I> adapter(points, triangles);
-    auto grid = openvdb::tools::meshToVolume<openvdb::FloatGrid>(interrupter, adapter, *transform, 3.0f, 3.0f);
+    auto grid =
+        openvdb::tools::meshToVolume<openvdb::FloatGrid>(interrupter, adapter, *transform, 3.0f, 3.0f);
     if (progress && progress->cancelled()) return fail(ErrorCode::Cancelled, "voxel remesh cancelled");
     if (!grid || grid->activeVoxelCount() == 0)
       return fail(ErrorCode::Internal, "the voxel level set of the mesh is empty");

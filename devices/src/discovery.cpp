@@ -21,10 +21,14 @@ std::optional<std::uint16_t> parse_hex16(const std::string& s) {
   unsigned value = 0;
   for (char c : s) {
     value <<= 4;
-    if (c >= '0' && c <= '9') value |= static_cast<unsigned>(c - '0');
-    else if (c >= 'a' && c <= 'f') value |= static_cast<unsigned>(c - 'a' + 10);
-    else if (c >= 'A' && c <= 'F') value |= static_cast<unsigned>(c - 'A' + 10);
-    else return std::nullopt;
+    if (c >= '0' && c <= '9')
+      value |= static_cast<unsigned>(c - '0');
+    else if (c >= 'a' && c <= 'f')
+      value |= static_cast<unsigned>(c - 'a' + 10);
+    else if (c >= 'A' && c <= 'F')
+      value |= static_cast<unsigned>(c - 'A' + 10);
+    else
+      return std::nullopt;
   }
   return static_cast<std::uint16_t>(value);
 }
@@ -43,13 +47,18 @@ std::map<std::string, std::string> stable_links() {
 
 }  // namespace
 
-std::string format_vid_pid(std::uint16_t vid, std::uint16_t pid) { return fmt::format("{:04x}:{:04x}", vid, pid); }
+std::string format_vid_pid(std::uint16_t vid, std::uint16_t pid) {
+  return fmt::format("{:04x}:{:04x}", vid, pid);
+}
 
 std::string_view to_string(PortTransport t) {
   switch (t) {
-    case PortTransport::Native: return "native";
-    case PortTransport::Usb: return "usb";
-    case PortTransport::Bluetooth: return "bluetooth";
+    case PortTransport::Native:
+      return "native";
+    case PortTransport::Usb:
+      return "usb";
+    case PortTransport::Bluetooth:
+      return "bluetooth";
   }
   return "native";
 }
@@ -85,7 +94,8 @@ core::Result<BoardTable> BoardTable::parse(std::string_view json_text, const std
   for (std::size_t i = 0; i < j["boards"].size(); ++i) {
     const std::string where = fmt::format("{}: boards[{}]", context, i);
     BoardEntry e;
-    auto applied = core::apply_json(j["boards"][i], [&](core::FieldVisitor& v) { describe(e, v); }, where);
+    auto applied = core::apply_json(
+        j["boards"][i], [&](core::FieldVisitor& v) { describe(e, v); }, where);
     if (!applied) {
       problems.push_back(applied.error().message);
       continue;
@@ -93,7 +103,8 @@ core::Result<BoardTable> BoardTable::parse(std::string_view json_text, const std
     const auto vid = parse_hex16(e.vid);
     const auto pid = e.pid == "*" ? std::optional<std::uint16_t>(0) : parse_hex16(e.pid);
     if (!vid) problems.push_back(fmt::format("{}: \"vid\" = \"{}\" is not four hex digits", where, e.vid));
-    if (!pid) problems.push_back(fmt::format("{}: \"pid\" = \"{}\" is not four hex digits or \"*\"", where, e.pid));
+    if (!pid)
+      problems.push_back(fmt::format("{}: \"pid\" = \"{}\" is not four hex digits or \"*\"", where, e.pid));
     if (e.board.empty()) problems.push_back(where + ": \"board\" is required");
     if (!vid || !pid) continue;
     const Key key{*vid, e.pid == "*" ? -1 : static_cast<int>(*pid)};
@@ -134,7 +145,8 @@ core::Result<std::vector<SerialPortInfo>> list_serial_ports() {
     if (const char* d = sp_get_port_description(*p)) info.description = d;
     std::error_code ec;
     const auto canonical = std::filesystem::canonical(info.path, ec);
-    if (auto it = links.find(ec ? info.path : canonical.string()); it != links.end()) info.stable_path = it->second;
+    if (auto it = links.find(ec ? info.path : canonical.string()); it != links.end())
+      info.stable_path = it->second;
     switch (sp_get_port_transport(*p)) {
       case SP_TRANSPORT_USB: {
         info.transport = PortTransport::Usb;
@@ -155,8 +167,12 @@ core::Result<std::vector<SerialPortInfo>> list_serial_ports() {
         info.usb = std::move(usb);
         break;
       }
-      case SP_TRANSPORT_BLUETOOTH: info.transport = PortTransport::Bluetooth; break;
-      case SP_TRANSPORT_NATIVE: info.transport = PortTransport::Native; break;
+      case SP_TRANSPORT_BLUETOOTH:
+        info.transport = PortTransport::Bluetooth;
+        break;
+      case SP_TRANSPORT_NATIVE:
+        info.transport = PortTransport::Native;
+        break;
     }
     out.push_back(std::move(info));
   }

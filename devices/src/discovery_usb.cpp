@@ -22,8 +22,8 @@ using core::ErrorCode;
 using core::fail;
 
 core::Error usb_error(const char* what, int rc) {
-  const ErrorCode code = (rc == LIBUSB_ERROR_NOT_SUPPORTED || rc == LIBUSB_ERROR_ACCESS || rc == LIBUSB_ERROR_NO_DEVICE ||
-                          rc == LIBUSB_ERROR_OTHER)
+  const ErrorCode code = (rc == LIBUSB_ERROR_NOT_SUPPORTED || rc == LIBUSB_ERROR_ACCESS ||
+                          rc == LIBUSB_ERROR_NO_DEVICE || rc == LIBUSB_ERROR_OTHER)
                              ? ErrorCode::Unsupported
                              : ErrorCode::Device;
   return core::Error{code, fmt::format("{}: {}", what, libusb_strerror(static_cast<libusb_error>(rc)))};
@@ -53,7 +53,8 @@ UsbIdentity identify(libusb_device* dev, bool read_strings) {
     if (index == 0) return std::string();
     unsigned char buf[256];
     const int n = libusb_get_string_descriptor_ascii(handle, index, buf, sizeof buf);
-    return n > 0 ? std::string(reinterpret_cast<const char*>(buf), static_cast<std::size_t>(n)) : std::string();
+    return n > 0 ? std::string(reinterpret_cast<const char*>(buf), static_cast<std::size_t>(n))
+                 : std::string();
   };
   id.manufacturer = read(desc.iManufacturer);
   id.product = read(desc.iProduct);
@@ -97,7 +98,8 @@ struct UsbHotplugWatcher::Impl {
   std::deque<Pending> pending;                     // guarded by mutex
   std::map<libusb_device*, UsbIdentity> attached;  // watcher thread only; holds a reference each
 
-  static int LIBUSB_CALL on_hotplug(libusb_context*, libusb_device* dev, libusb_hotplug_event event, void* self) {
+  static int LIBUSB_CALL on_hotplug(libusb_context*, libusb_device* dev, libusb_hotplug_event event,
+                                    void* self) {
     auto* impl = static_cast<Impl*>(self);
     std::lock_guard lock(impl->mutex);
     impl->pending.push_back({libusb_ref_device(dev), event == LIBUSB_HOTPLUG_EVENT_DEVICE_ARRIVED});
@@ -154,7 +156,8 @@ struct UsbHotplugWatcher::Impl {
   }
 };
 
-core::Result<std::unique_ptr<UsbHotplugWatcher>> UsbHotplugWatcher::start(Callback on_event, HotplugParams params) {
+core::Result<std::unique_ptr<UsbHotplugWatcher>> UsbHotplugWatcher::start(Callback on_event,
+                                                                          HotplugParams params) {
   if (!libusb_has_capability(LIBUSB_CAP_HAS_HOTPLUG))
     return fail(ErrorCode::Unsupported, "this libusb has no hot-plug support");
   if (params.vid < 0 || params.vid > 0xffff)
@@ -166,10 +169,11 @@ core::Result<std::unique_ptr<UsbHotplugWatcher>> UsbHotplugWatcher::start(Callba
   impl->on_event = std::move(on_event);
   const int rc = libusb_hotplug_register_callback(
       impl->ctx,
-      static_cast<libusb_hotplug_event>(LIBUSB_HOTPLUG_EVENT_DEVICE_ARRIVED | LIBUSB_HOTPLUG_EVENT_DEVICE_LEFT),
+      static_cast<libusb_hotplug_event>(LIBUSB_HOTPLUG_EVENT_DEVICE_ARRIVED |
+                                        LIBUSB_HOTPLUG_EVENT_DEVICE_LEFT),
       params.report_present ? LIBUSB_HOTPLUG_ENUMERATE : LIBUSB_HOTPLUG_NO_FLAGS,
-      params.vid == 0 ? LIBUSB_HOTPLUG_MATCH_ANY : params.vid, LIBUSB_HOTPLUG_MATCH_ANY, LIBUSB_HOTPLUG_MATCH_ANY,
-      &Impl::on_hotplug, impl.get(), &impl->handle);
+      params.vid == 0 ? LIBUSB_HOTPLUG_MATCH_ANY : params.vid, LIBUSB_HOTPLUG_MATCH_ANY,
+      LIBUSB_HOTPLUG_MATCH_ANY, &Impl::on_hotplug, impl.get(), &impl->handle);
   if (rc != LIBUSB_SUCCESS) return tl::unexpected(usb_error("cannot watch USB hot-plug events", rc));
   impl->registered = true;
   Impl* raw = impl.get();

@@ -11,7 +11,9 @@ std::string command_word(std::string_view command) {
   while (i < command.size() && command[i] == ' ') ++i;
   if (i >= command.size() || !std::isalpha(static_cast<unsigned char>(command[i]))) return {};
   std::string word(1, static_cast<char>(std::toupper(static_cast<unsigned char>(command[i++]))));
-  while (i + 1 < command.size() && command[i] == '0' && std::isdigit(static_cast<unsigned char>(command[i + 1]))) ++i;
+  while (i + 1 < command.size() && command[i] == '0' &&
+         std::isdigit(static_cast<unsigned char>(command[i + 1])))
+    ++i;
   while (i < command.size() && (std::isdigit(static_cast<unsigned char>(command[i])) || command[i] == '.'))
     word += command[i++];
   return word;

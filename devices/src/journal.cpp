@@ -121,11 +121,16 @@ struct PendingAck {
 
 std::string_view to_string(JournalJobState s) {
   switch (s) {
-    case JournalJobState::Queued: return "queued";
-    case JournalJobState::Printing: return "printing";
-    case JournalJobState::Done: return "done";
-    case JournalJobState::Failed: return "failed";
-    case JournalJobState::Cancelled: return "cancelled";
+    case JournalJobState::Queued:
+      return "queued";
+    case JournalJobState::Printing:
+      return "printing";
+    case JournalJobState::Done:
+      return "done";
+    case JournalJobState::Failed:
+      return "failed";
+    case JournalJobState::Cancelled:
+      return "cancelled";
     case JournalJobState::Interrupted:
       return "interrupted";
   }
@@ -225,8 +230,9 @@ struct Journal::Impl {
 
   // Writes the pending acknowledgements inside the caller's transaction.
   core::Result<void> write_pending_locked() {
-    Statement st(db, "UPDATE jobs SET next_index=MAX(next_index,?1), last_line_number=?2, updated=?3 "
-                     "WHERE name=?4 AND state='printing'");
+    Statement st(db,
+                 "UPDATE jobs SET next_index=MAX(next_index,?1), last_line_number=?2, updated=?3 "
+                 "WHERE name=?4 AND state='printing'");
     if (!st.ok()) return tl::unexpected(db_error("cannot prepare the acknowledgement update"));
     const double now = unix_now();
     for (const auto& [name, ack] : pending) {
@@ -240,7 +246,8 @@ struct Journal::Impl {
       // Host lines at or below the acknowledged line no longer matter for the mapping.
       Statement prune(db, "DELETE FROM host_lines WHERE job=?1 AND line<=?2");
       prune.bind(1, name).bind(2, static_cast<std::int64_t>(ack.line_number));
-      if (!prune.ok() || prune.step() != SQLITE_DONE) return tl::unexpected(db_error("cannot prune host lines"));
+      if (!prune.ok() || prune.step() != SQLITE_DONE)
+        return tl::unexpected(db_error("cannot prune host lines"));
     }
     return {};
   }
@@ -273,7 +280,8 @@ struct Journal::Impl {
     j.command_count = static_cast<std::size_t>(st.int_at(3));
     j.position = static_cast<int>(st.int_at(4));
     const auto state = journal_job_state_from_string(st.text_at(5));
-    if (!state) return fail(ErrorCode::Io, fmt::format("{}: job {} has an unknown state", path.string(), j.name));
+    if (!state)
+      return fail(ErrorCode::Io, fmt::format("{}: job {} has an unknown state", path.string(), j.name));
     j.state = *state;
     j.printer = st.text_at(6);
     j.next_index = static_cast<std::size_t>(st.int_at(7));
@@ -282,8 +290,8 @@ struct Journal::Impl {
     j.attempts = static_cast<int>(st.int_at(10));
     j.message = st.text_at(11);
     j.updated_unix_s = st.double_at(12);
-    if (auto it = pending.find(j.name); it != pending.end() && j.state == JournalJobState::Printing &&
-                                         it->second.next_index > j.next_index) {
+    if (auto it = pending.find(j.name);
+        it != pending.end() && j.state == JournalJobState::Printing && it->second.next_index > j.next_index) {
       j.next_index = it->second.next_index;
       j.last_line_number = static_cast<std::int64_t>(it->second.line_number);
     }
@@ -309,7 +317,8 @@ struct Journal::Impl {
     return out;
   }
 
-  core::Result<void> update_one(const char* sql, const std::function<void(Statement&)>& bind, const std::string& name) {
+  core::Result<void> update_one(const char* sql, const std::function<void(Statement&)>& bind,
+                                const std::string& name) {
     return transaction(true, [&]() -> core::Result<void> {
       Statement st(db, sql);
       if (!st.ok()) return tl::unexpected(db_error("cannot prepare an update"));
@@ -322,7 +331,8 @@ struct Journal::Impl {
   }
 };
 
-core::Result<std::unique_ptr<Journal>> Journal::open(const std::filesystem::path& path, JournalParams params) {
+core::Result<std::unique_ptr<Journal>> Journal::open(const std::filesystem::path& path,
+                                                     JournalParams params) {
   auto impl = std::make_unique<Impl>();
   impl->path = path;
   impl->params = params;
@@ -360,7 +370,9 @@ core::Result<std::unique_ptr<Journal>> Journal::open(const std::filesystem::path
   sqlite3_busy_timeout(impl->db, 5000);
   // WAL: readers (workcell status) never block the controller, and a commit is one append.
   if (auto r = impl->exec("PRAGMA journal_mode=WAL"); !r) return tl::unexpected(r.error());
-  if (auto r = impl->exec(params.synchronous == "full" ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=NORMAL"); !r)
+  if (auto r =
+          impl->exec(params.synchronous == "full" ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=NORMAL");
+      !r)
     return tl::unexpected(r.error());
   if (existed) {
     // An existing file must already be a journal: never create a fresh one inside it.
@@ -374,7 +386,8 @@ core::Result<std::unique_ptr<Journal>> Journal::open(const std::filesystem::path
     if (auto r = impl->exec(kSchema); !r) return tl::unexpected(r.error());
     Statement st(impl->db, "INSERT OR IGNORE INTO meta(key,value) VALUES('schema_version',?1)");
     st.bind(1, std::to_string(kSchemaVersion));
-    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl->db_error("cannot initialise the journal"));
+    if (!st.ok() || st.step() != SQLITE_DONE)
+      return tl::unexpected(impl->db_error("cannot initialise the journal"));
   }
   Statement version(impl->db, "SELECT value FROM meta WHERE key='schema_version'");
   if (!version.ok() || version.step() != SQLITE_ROW)
@@ -415,17 +428,20 @@ core::Result<void> Journal::add_job(const JournalJob& job) {
   if (!existing) return tl::unexpected(existing.error());
   if (!existing->empty()) {
     if ((*existing)[0].digest == job.digest) return {};
-    return fail(ErrorCode::Config, fmt::format("{}: job {} was journalled for a different {} (the file changed); "
-                                               "use a new job name or a new journal",
-                                               impl_->path.string(), job.name, job.gcode));
+    return fail(ErrorCode::Config,
+                fmt::format("{}: job {} was journalled for a different {} (the file changed); "
+                            "use a new job name or a new journal",
+                            impl_->path.string(), job.name, job.gcode));
   }
   return impl_->transaction(true, [&]() -> core::Result<void> {
-    Statement st(impl_->db, "INSERT INTO jobs(name,gcode,digest,command_count,position,state,updated) "
-                            "VALUES(?1,?2,?3,?4,?5,'queued',?6)");
+    Statement st(impl_->db,
+                 "INSERT INTO jobs(name,gcode,digest,command_count,position,state,updated) "
+                 "VALUES(?1,?2,?3,?4,?5,'queued',?6)");
     st.bind(1, job.name).bind(2, job.gcode).bind(3, job.digest);
     st.bind(4, static_cast<std::int64_t>(job.command_count)).bind(5, static_cast<std::int64_t>(job.position));
     st.bind(6, unix_now());
-    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot add job " + job.name));
+    if (!st.ok() || st.step() != SQLITE_DONE)
+      return tl::unexpected(impl_->db_error("cannot add job " + job.name));
     return {};
   });
 }
@@ -443,20 +459,23 @@ core::Result<std::optional<JournalJob>> Journal::job(const std::string& name) co
   return std::optional<JournalJob>((*rows)[0]);
 }
 
-core::Result<void> Journal::start_job(const std::string& name, const std::string& printer, std::size_t first_index,
-                                      std::size_t reserve_to) {
+core::Result<void> Journal::start_job(const std::string& name, const std::string& printer,
+                                      std::size_t first_index, std::size_t reserve_to) {
   std::lock_guard lock(impl_->mutex);
   Impl::InjectedFault fault(*impl_, "start_job");
   impl_->pending.erase(name);
   Statement forget(impl_->db, "DELETE FROM host_lines WHERE job=?1");
   forget.bind(1, name);
-  if (!forget.ok() || forget.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot reset host lines"));
+  if (!forget.ok() || forget.step() != SQLITE_DONE)
+    return tl::unexpected(impl_->db_error("cannot reset host lines"));
   return impl_->update_one(
       "UPDATE jobs SET state='printing', printer=?1, next_index=?2, sent_limit=MAX(sent_limit,?3), "
       "attempts=attempts+1, message='', updated=?4, last_line_number=-1 WHERE name=?5",
       [&](Statement& st) {
         st.bind(1, printer).bind(2, static_cast<std::int64_t>(first_index));
-        st.bind(3, static_cast<std::int64_t>(std::max(reserve_to, first_index))).bind(4, unix_now()).bind(5, name);
+        st.bind(3, static_cast<std::int64_t>(std::max(reserve_to, first_index)))
+            .bind(4, unix_now())
+            .bind(5, name);
       },
       name);
 }
@@ -471,7 +490,8 @@ core::Result<void> Journal::reserve(const std::string& name, std::size_t limit) 
     if (auto w = impl_->write_pending_locked(); !w) return w;
     Statement st(impl_->db, "UPDATE jobs SET sent_limit=MAX(sent_limit,?1), updated=?2 WHERE name=?3");
     st.bind(1, static_cast<std::int64_t>(limit)).bind(2, unix_now()).bind(3, name);
-    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot reserve for " + name));
+    if (!st.ok() || st.step() != SQLITE_DONE)
+      return tl::unexpected(impl_->db_error("cannot reserve for " + name));
     if (sqlite3_changes(impl_->db) != 1)
       return fail(ErrorCode::InvalidArgument, fmt::format("{}: no job named {}", impl_->path.string(), name));
     return {};
@@ -504,7 +524,8 @@ core::Result<void> Journal::finish_job(const std::string& name, JournalJobState 
   }
   return impl_->update_one(
       "UPDATE jobs SET state=?1, next_index=?2, message=?3, updated=?4, "
-      "last_line_number=CASE WHEN ?5>=0 THEN ?5 WHEN ?2=next_index THEN last_line_number ELSE -1 END WHERE name=?6",
+      "last_line_number=CASE WHEN ?5>=0 THEN ?5 WHEN ?2=next_index THEN last_line_number ELSE -1 END WHERE "
+      "name=?6",
       [&](Statement& st) {
         st.bind(1, std::string(to_string(state))).bind(2, static_cast<std::int64_t>(next_index));
         st.bind(3, message).bind(4, unix_now()).bind(5, line).bind(6, name);
@@ -520,7 +541,10 @@ core::Result<void> Journal::set_position(const std::string& name, std::size_t ne
   return impl_->update_one(
       "UPDATE jobs SET next_index=?1, last_line_number=?2, updated=?3 WHERE name=?4",
       [&](Statement& st) {
-        st.bind(1, static_cast<std::int64_t>(next_index)).bind(2, last_line_number).bind(3, unix_now()).bind(4, name);
+        st.bind(1, static_cast<std::int64_t>(next_index))
+            .bind(2, last_line_number)
+            .bind(3, unix_now())
+            .bind(4, name);
       },
       name);
 }
@@ -531,12 +555,14 @@ core::Result<void> Journal::host_line(const std::string& name, std::int64_t line
   return impl_->transaction(true, [&]() -> core::Result<void> {
     Statement st(impl_->db, "INSERT OR IGNORE INTO host_lines(job,line) VALUES(?1,?2)");
     st.bind(1, name).bind(2, line_number);
-    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot record a host line"));
+    if (!st.ok() || st.step() != SQLITE_DONE)
+      return tl::unexpected(impl_->db_error("cannot record a host line"));
     return {};
   });
 }
 
-core::Result<std::vector<std::int64_t>> Journal::host_lines(const std::string& name, std::int64_t after) const {
+core::Result<std::vector<std::int64_t>> Journal::host_lines(const std::string& name,
+                                                            std::int64_t after) const {
   std::lock_guard lock(impl_->mutex);
   Statement st(impl_->db, "SELECT line FROM host_lines WHERE job=?1 AND line>?2 ORDER BY line");
   if (!st.ok()) return tl::unexpected(impl_->db_error("cannot read host lines"));
@@ -552,17 +578,20 @@ core::Result<void> Journal::request_cancel(const std::string& name, const std::s
   std::lock_guard lock(impl_->mutex);
   Impl::InjectedFault fault(*impl_, "request_cancel");
   // A journal written before cancel requests existed gets the table here (readers open it too).
-  if (auto r = impl_->exec("CREATE TABLE IF NOT EXISTS cancel_requests(job TEXT PRIMARY KEY, time REAL NOT NULL, "
-                           "reason TEXT NOT NULL)");
+  if (auto r =
+          impl_->exec("CREATE TABLE IF NOT EXISTS cancel_requests(job TEXT PRIMARY KEY, time REAL NOT NULL, "
+                      "reason TEXT NOT NULL)");
       !r)
     return r;
   auto rows = impl_->select("WHERE name=?1", &name);
   if (!rows) return tl::unexpected(rows.error());
-  if (rows->empty()) return fail(ErrorCode::InvalidArgument, fmt::format("{}: no job named {}", impl_->path.string(), name));
+  if (rows->empty())
+    return fail(ErrorCode::InvalidArgument, fmt::format("{}: no job named {}", impl_->path.string(), name));
   return impl_->transaction(true, [&]() -> core::Result<void> {
     Statement st(impl_->db, "INSERT OR REPLACE INTO cancel_requests(job,time,reason) VALUES(?1,?2,?3)");
     st.bind(1, name).bind(2, unix_now()).bind(3, reason);
-    if (!st.ok() || st.step() != SQLITE_DONE) return tl::unexpected(impl_->db_error("cannot request a cancel"));
+    if (!st.ok() || st.step() != SQLITE_DONE)
+      return tl::unexpected(impl_->db_error("cannot request a cancel"));
     return {};
   });
 }
@@ -594,8 +623,9 @@ core::Result<void> Journal::log_event(const JournalEvent& e) {
 
 core::Result<std::vector<JournalEvent>> Journal::events(std::size_t limit) const {
   std::lock_guard lock(impl_->mutex);
-  Statement st(impl_->db, "SELECT time,job,printer,kind,detail FROM "
-                          "(SELECT * FROM events ORDER BY id DESC LIMIT ?1) ORDER BY id");
+  Statement st(impl_->db,
+               "SELECT time,job,printer,kind,detail FROM "
+               "(SELECT * FROM events ORDER BY id DESC LIMIT ?1) ORDER BY id");
   if (!st.ok()) return tl::unexpected(impl_->db_error("cannot read events"));
   st.bind(1, static_cast<std::int64_t>(limit));
   std::vector<JournalEvent> out;
@@ -611,6 +641,8 @@ JournalStats Journal::stats() const {
   return impl_->stats;
 }
 
-const std::filesystem::path& Journal::path() const { return impl_->path; }
+const std::filesystem::path& Journal::path() const {
+  return impl_->path;
+}
 
 }  // namespace moldcell::devices

@@ -45,11 +45,15 @@ bool MachineTracker::apply(std::string_view command) {
       if (!any || parameter(command, kLetters[a])) pos_[a] = offset_[a] = 0;
     homed_ = true;
   } else if (word == "M104" || word == "M109") {
-    if (auto s = parameter(command, 'S')) hotend_c_ = *s;
-    else if (auto r = parameter(command, 'R')) hotend_c_ = *r;
+    if (auto s = parameter(command, 'S'))
+      hotend_c_ = *s;
+    else if (auto r = parameter(command, 'R'))
+      hotend_c_ = *r;
   } else if (word == "M140" || word == "M190") {
-    if (auto s = parameter(command, 'S')) bed_c_ = *s;
-    else if (auto r = parameter(command, 'R')) bed_c_ = *r;
+    if (auto s = parameter(command, 'S'))
+      bed_c_ = *s;
+    else if (auto r = parameter(command, 'R'))
+      bed_c_ = *r;
   }
   return false;
 }

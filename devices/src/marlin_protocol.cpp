@@ -58,7 +58,9 @@ std::string clean_line(std::string_view raw, bool* had_nul) {
 
 namespace {
 
-bool starts_with(std::string_view s, std::string_view prefix) { return s.substr(0, prefix.size()) == prefix; }
+bool starts_with(std::string_view s, std::string_view prefix) {
+  return s.substr(0, prefix.size()) == prefix;
+}
 
 std::string lower(std::string_view s) {
   std::string out(s);
@@ -144,14 +146,17 @@ std::vector<std::string> split_glued(std::string_view line) {
 ErrorClass classify_error(std::string_view text) {
   const std::string t = lower(text);
   if (starts_with(t, "fatal:")) return ErrorClass::Fatal;
-  if (contains(t, "no line number with checksum") || contains(t, "missing linenumber")) return ErrorClass::CommNoResend;
+  if (contains(t, "no line number with checksum") || contains(t, "missing linenumber"))
+    return ErrorClass::CommNoResend;
   if (contains(t, "line number is not last line number") || contains(t, "expected line") ||
-      contains(t, "checksum mismatch") || contains(t, "wrong checksum") || contains(t, "no checksum with line number") ||
-      contains(t, "missing checksum") || contains(t, "format error"))
+      contains(t, "checksum mismatch") || contains(t, "wrong checksum") ||
+      contains(t, "no checksum with line number") || contains(t, "missing checksum") ||
+      contains(t, "format error"))
     return ErrorClass::CommResend;
-  if (contains(t, "volume.init failed") || contains(t, "openroot failed") || contains(t, "workdir open failed") ||
-      contains(t, "cannot enter subdir") || contains(t, "file.open failed") || contains(t, "error writing to file") ||
-      contains(t, "open failed") || contains(t, "cannot open"))
+  if (contains(t, "volume.init failed") || contains(t, "openroot failed") ||
+      contains(t, "workdir open failed") || contains(t, "cannot enter subdir") ||
+      contains(t, "file.open failed") || contains(t, "error writing to file") || contains(t, "open failed") ||
+      contains(t, "cannot open"))
     return ErrorClass::Sd;
   if (contains(t, "unknown command")) return ErrorClass::UnknownCommand;
   if (contains(t, "printer stopped due to errors") || contains(t, "m999")) return ErrorClass::Stopped;
@@ -183,9 +188,11 @@ Response parse_response(std::string_view line) {
         if (tok[0] == 'N') {
           if (auto v = parse_uint(tok.substr(1))) r.ok_line = *v;
         } else if (tok[0] == 'P') {
-          if (auto v = parse_uint(tok.substr(1))) r.planner_free = static_cast<int>(std::min<std::uint64_t>(*v, 1 << 20));
+          if (auto v = parse_uint(tok.substr(1)))
+            r.planner_free = static_cast<int>(std::min<std::uint64_t>(*v, 1 << 20));
         } else if (tok[0] == 'B') {
-          if (auto v = parse_uint(tok.substr(1))) r.buffer_free = static_cast<int>(std::min<std::uint64_t>(*v, 1 << 20));
+          if (auto v = parse_uint(tok.substr(1)))
+            r.buffer_free = static_cast<int>(std::min<std::uint64_t>(*v, 1 << 20));
         }
       }
     }
@@ -269,10 +276,13 @@ void describe(ProtocolParams& p, core::FieldVisitor& v) {
 // ---------------------------------------------------------------------------------------------
 
 HostProtocol::HostProtocol(ProtocolParams params) : params_(params) {
-  MOLDCELL_ASSERT(params_.rx_buffer_bytes >= 16 && params_.command_buffer_lines >= 1 && params_.history_lines >= 16);
+  MOLDCELL_ASSERT(params_.rx_buffer_bytes >= 16 && params_.command_buffer_lines >= 1 &&
+                  params_.history_lines >= 16);
 }
 
-void HostProtocol::enqueue(std::string command, std::int64_t tag) { queue_.push_back({std::move(command), tag}); }
+void HostProtocol::enqueue(std::string command, std::int64_t tag) {
+  queue_.push_back({std::move(command), tag});
+}
 
 void HostProtocol::enqueue_front(std::string command, std::int64_t tag) {
   queue_.push_front({std::move(command), tag});
@@ -368,7 +378,8 @@ std::optional<Outgoing> HostProtocol::next_output(double now_s) {
   if (resend_from_ < next_line_) {
     const HistoryEntry* h = history_at(resend_from_);
     if (!h) {
-      fail(core::ErrorCode::Device, fmt::format("line {} must be re-sent but has left the history", resend_from_));
+      fail(core::ErrorCode::Device,
+           fmt::format("line {} must be re-sent but has left the history", resend_from_));
       return std::nullopt;
     }
     if (!window_allows(h->bytes.size())) return std::nullopt;
@@ -384,7 +395,8 @@ std::optional<Outgoing> HostProtocol::next_output(double now_s) {
   const Queued q = std::move(queue_.front());
   queue_.pop_front();
   const CommandTiming timing = command_timing(q.command);
-  history_.push_back({bytes, q.tag, timing.long_running, timing.extra_timeout_s, command_word(q.command) == "M105"});
+  history_.push_back(
+      {bytes, q.tag, timing.long_running, timing.extra_timeout_s, command_word(q.command) == "M105"});
   while (history_.size() > static_cast<std::size_t>(params_.history_lines)) {
     history_.pop_front();
     ++history_base_;
@@ -466,11 +478,12 @@ void HostProtocol::handle_ok(const Response& r, double now_s) {
   }
   if (r.ok_line) {
     const std::uint64_t n = *r.ok_line;
-    const bool sane = n < next_line_ && (!r.buffer_free || *r.buffer_free <= 4 * params_.command_buffer_lines + 4);
+    const bool sane =
+        n < next_line_ && (!r.buffer_free || *r.buffer_free <= 4 * params_.command_buffer_lines + 4);
     if (!sane) {
       if (advanced_ok_) {
-        core::logger("devices")->warn("ADVANCED_OK counters look wrong ('{}'); falling back to one line in flight",
-                                      r.text);
+        core::logger("devices")->warn(
+            "ADVANCED_OK counters look wrong ('{}'); falling back to one line in flight", r.text);
         advanced_ok_ = false;
         advanced_ok_broken_ = true;
       }
@@ -542,8 +555,8 @@ void HostProtocol::handle_resend(std::uint64_t r, double now_s) {
     return;
   }
   if (have_last_resend_ && r == last_resend_) {
-    const bool repeat = !error_since_resend_;                                   // Repetier repeats
-    const bool echo = last_error_line_number_ && echoes_left_ > 0;              // Marlin's cascade
+    const bool repeat = !error_since_resend_;                       // Repetier repeats
+    const bool echo = last_error_line_number_ && echoes_left_ > 0;  // Marlin's cascade
     if (repeat || echo) {
       if (echo && !repeat) --echoes_left_;
       ++stats_.resends_ignored;
@@ -575,7 +588,8 @@ void HostProtocol::accept_resend(std::uint64_t r, double now_s) {
   if (have_last_resend_ && r == last_resend_) {
     if (++same_resend_count_ >= params_.max_consecutive_resends) {
       fail(core::ErrorCode::Device,
-           fmt::format("communication stuck: the printer asked for line {} {} times in a row", r, same_resend_count_));
+           fmt::format("communication stuck: the printer asked for line {} {} times in a row", r,
+                       same_resend_count_));
       return;
     }
   } else {
@@ -746,9 +760,10 @@ void HostProtocol::on_tick(double now_s) {
     }
   }
   if (have_stale_resend_ && now_s >= stale_resend_deadline_) {
-    fail(core::ErrorCode::Device, fmt::format("the printer asked for line {}, which is older than the {} lines "
-                                              "kept for resends; the job cannot continue without guessing",
-                                              stale_resend_, history_.size()));
+    fail(core::ErrorCode::Device,
+         fmt::format("the printer asked for line {}, which is older than the {} lines "
+                     "kept for resends; the job cannot continue without guessing",
+                     stale_resend_, history_.size()));
     return;
   }
   if (in_flight_.empty() || now_s < last_ok_s_ + ok_timeout_s()) return;
@@ -758,7 +773,8 @@ void HostProtocol::on_tick(double now_s) {
   const int limit = printing_ ? params_.max_timeouts_printing : params_.max_timeouts_idle;
   if (consecutive_timeouts_ > limit) {
     fail(core::ErrorCode::Timeout,
-         fmt::format("Too many consecutive timeouts ({}): the printer stopped answering", consecutive_timeouts_));
+         fmt::format("Too many consecutive timeouts ({}): the printer stopped answering",
+                     consecutive_timeouts_));
     return;
   }
   last_ok_s_ = now_s;
@@ -772,7 +788,8 @@ void HostProtocol::on_tick(double now_s) {
   }
   // Provoke an ok with a numbered M105: if the lost thing was our line, the printer asks for it
   // again; if it was the ok, the M105's ok acknowledges what is in flight.
-  const bool probe_queued = std::any_of(queue_.begin(), queue_.end(), [](const Queued& q) { return q.tag == kProbeTag; });
+  const bool probe_queued =
+      std::any_of(queue_.begin(), queue_.end(), [](const Queued& q) { return q.tag == kProbeTag; });
   if (!probe_queued) enqueue_front("M105", kProbeTag);
   extra_credit_ = 1;
 }

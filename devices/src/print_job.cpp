@@ -91,7 +91,8 @@ std::string_view command_of(std::string_view line) {
     return s.substr(a, s.find_last_not_of(" \t\r\n") - a + 1);
   };
   line = trim(line);
-  if (line.size() > 1 && (line[0] == 'N' || line[0] == 'n') && std::isdigit(static_cast<unsigned char>(line[1]))) {
+  if (line.size() > 1 && (line[0] == 'N' || line[0] == 'n') &&
+      std::isdigit(static_cast<unsigned char>(line[1]))) {
     std::size_t i = 1;
     while (i < line.size() && std::isdigit(static_cast<unsigned char>(line[i]))) ++i;
     line = trim(line.substr(i));
@@ -162,24 +163,36 @@ core::Result<GcodeCommands> load_gcode_commands(const std::filesystem::path& pat
 
 std::string_view to_string(SessionState state) {
   switch (state) {
-    case SessionState::Disconnected: return "disconnected";
-    case SessionState::Connecting: return "connecting";
-    case SessionState::Operational: return "operational";
-    case SessionState::Printing: return "printing";
-    case SessionState::Pausing: return "pausing";
-    case SessionState::Paused: return "paused";
-    case SessionState::Resuming: return "resuming";
-    case SessionState::Cancelling: return "cancelling";
-    case SessionState::Error: return "error";
+    case SessionState::Disconnected:
+      return "disconnected";
+    case SessionState::Connecting:
+      return "connecting";
+    case SessionState::Operational:
+      return "operational";
+    case SessionState::Printing:
+      return "printing";
+    case SessionState::Pausing:
+      return "pausing";
+    case SessionState::Paused:
+      return "paused";
+    case SessionState::Resuming:
+      return "resuming";
+    case SessionState::Cancelling:
+      return "cancelling";
+    case SessionState::Error:
+      return "error";
   }
   return "unknown";
 }
 
 std::string_view to_string(JobState state) {
   switch (state) {
-    case JobState::Completed: return "completed";
-    case JobState::Cancelled: return "cancelled";
-    case JobState::Failed: return "failed";
+    case JobState::Completed:
+      return "completed";
+    case JobState::Cancelled:
+      return "cancelled";
+    case JobState::Failed:
+      return "failed";
   }
   return "unknown";
 }

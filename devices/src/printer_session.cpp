@@ -255,9 +255,10 @@ struct PrinterSession::Impl {
           if (state() != SessionState::Connecting) {
             printer_reset = true;
             if (!failure)
-              failure = core::Error{core::ErrorCode::Device,
-                                    params.transport.port + ": the printer reset itself ('start' received); "
-                                                            "its state is lost"};
+              failure =
+                  core::Error{core::ErrorCode::Device, params.transport.port +
+                                                           ": the printer reset itself ('start' received); "
+                                                           "its state is lost"};
           }
           break;
         case ProtocolEvent::Kind::Response:
@@ -411,8 +412,8 @@ struct PrinterSession::Impl {
       const double left = deadline - now();
       if (left <= 0) {
         waiting_tag = 0;
-        return core::fail(core::ErrorCode::Timeout,
-                          fmt::format("{}: no answer to {} within {:.1f} s", params.transport.port, what, timeout_s));
+        return core::fail(core::ErrorCode::Timeout, fmt::format("{}: no answer to {} within {:.1f} s",
+                                                                params.transport.port, what, timeout_s));
       }
       if (auto r = pump(left); !r) {
         waiting_tag = 0;
@@ -430,7 +431,8 @@ struct PrinterSession::Impl {
     while (!protocol.idle() && !failure) {
       const double left = deadline - now();
       if (left <= 0)
-        return core::fail(core::ErrorCode::Timeout, params.transport.port + ": lines in flight were not acknowledged");
+        return core::fail(core::ErrorCode::Timeout,
+                          params.transport.port + ": lines in flight were not acknowledged");
       if (auto r = pump(std::min(left, 0.25)); !r) return r;
     }
     if (failure) return tl::unexpected(*failure);
@@ -457,10 +459,11 @@ struct PrinterSession::Impl {
     while (!connected) {
       const double t = now();
       if (t >= deadline)
-        return core::fail(core::ErrorCode::Timeout,
-                          fmt::format("{}: no answer to the hello (M110) within {:.0f} s; is this a printer, and "
-                                      "is the baud rate ({}) right?",
-                                      params.transport.port, params.handshake_timeout_s, params.transport.baud));
+        return core::fail(
+            core::ErrorCode::Timeout,
+            fmt::format("{}: no answer to the hello (M110) within {:.0f} s; is this a printer, and "
+                        "is the baud rate ({}) right?",
+                        params.transport.port, params.handshake_timeout_s, params.transport.baud));
       if (t >= next_hello) {
         if (auto r = write_raw(hello); !r) return r;
         next_hello = t + params.hello_interval_s;
@@ -513,8 +516,10 @@ struct PrinterSession::Impl {
     FirmwareInfo fw = firmware();
     autoreport = fw.capability("AUTOREPORT_TEMP") && params.protocol.temperature_interval_s > 0;
     if (autoreport)
-      protocol.enqueue(fmt::format("M155 S{}", std::max(1, static_cast<int>(std::lround(params.protocol.temperature_interval_s)))),
-                       kHostTag);
+      protocol.enqueue(
+          fmt::format("M155 S{}",
+                      std::max(1, static_cast<int>(std::lround(params.protocol.temperature_interval_s)))),
+          kHostTag);
     if (fw.capability("BUSY_PROTOCOL")) protocol.enqueue("M113 S2", kHostTag);
     if (auto r = drain(std::max(0.5, deadline - now())); !r) return r;
     {
@@ -638,13 +643,15 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
   const std::size_t total = job.program.commands.size();
   result.first_index = result.next_index = std::min(job.first_line, total);
   if (job.first_line > total) {
-    result.error = core::Error{core::ErrorCode::InvalidArgument,
-                               fmt::format("first_line {} is beyond the {} commands of the job", job.first_line, total)};
+    result.error =
+        core::Error{core::ErrorCode::InvalidArgument,
+                    fmt::format("first_line {} is beyond the {} commands of the job", job.first_line, total)};
     return result;
   }
   if (state() != SessionState::Operational) {
-    result.error = core::Error{core::ErrorCode::Device, params.transport.port + ": the printer is not connected (" +
-                                                            std::string(to_string(state())) + ")"};
+    result.error =
+        core::Error{core::ErrorCode::Device, params.transport.port + ": the printer is not connected (" +
+                                                 std::string(to_string(state())) + ")"};
     return result;
   }
   observer = &obs;
@@ -703,7 +710,8 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
     if (m73_remaining_s >= 0) {
       p.remaining_s = std::max(0.0, m73_remaining_s - (t - m73_at_s));
     } else if (p.acknowledged > 0 && p.elapsed_s > 0) {
-      p.remaining_s = static_cast<double>(total - job_next) * p.elapsed_s / static_cast<double>(p.acknowledged);
+      p.remaining_s =
+          static_cast<double>(total - job_next) * p.elapsed_s / static_cast<double>(p.acknowledged);
     }
     obs.on_progress(p);
   };
@@ -765,7 +773,8 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
         protocol.enqueue(cmd, static_cast<std::int64_t>(next_queue));
         ++next_queue;
       }
-      if (!autoreport && params.protocol.temperature_interval_s > 0 && !poll_pending && now() >= next_poll_s) {
+      if (!autoreport && params.protocol.temperature_interval_s > 0 && !poll_pending &&
+          now() >= next_poll_s) {
         protocol.enqueue("M105", kPollTag);
         poll_pending = true;
         next_poll_s = now() + params.protocol.temperature_interval_s;
@@ -883,7 +892,9 @@ JobResult PrinterSession::Impl::run(const JobParams& job, JobObserver& obs) {
 // ---------------------------------------------------------------------------------------------
 
 PrinterSession::PrinterSession(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
-PrinterSession::~PrinterSession() { close(); }
+PrinterSession::~PrinterSession() {
+  close();
+}
 
 core::Result<std::unique_ptr<PrinterSession>> PrinterSession::open(const SessionParams& params) {
   SessionParams p = params;
@@ -893,7 +904,8 @@ core::Result<std::unique_ptr<PrinterSession>> PrinterSession::open(const Session
   if (impl->wake_fd < 0) return core::fail(core::ErrorCode::Internal, "eventfd failed");
   if (!p.transcript_path.empty()) {
     impl->transcript.open(p.transcript_path, std::ios::app);
-    if (!impl->transcript) return core::fail(core::ErrorCode::Io, p.transcript_path.string() + ": cannot write the transcript");
+    if (!impl->transcript)
+      return core::fail(core::ErrorCode::Io, p.transcript_path.string() + ": cannot write the transcript");
   }
   auto transport = open_transport(p.transport);
   if (!transport) return tl::unexpected(transport.error());
@@ -977,12 +989,18 @@ void PrinterSession::close() {
   impl_->set_state(SessionState::Disconnected);
 }
 
-SessionState PrinterSession::state() const { return impl_->state(); }
-FirmwareInfo PrinterSession::firmware() const { return impl_->firmware(); }
+SessionState PrinterSession::state() const {
+  return impl_->state();
+}
+FirmwareInfo PrinterSession::firmware() const {
+  return impl_->firmware();
+}
 PrinterStatus PrinterSession::status() const {
   std::lock_guard lock(impl_->state_mutex);
   return impl_->status_;
 }
-const SessionParams& PrinterSession::params() const { return impl_->params; }
+const SessionParams& PrinterSession::params() const {
+  return impl_->params;
+}
 
 }  // namespace moldcell::devices

@@ -1,8 +1,8 @@
 // termios2 lives in <asm/termbits.h>, which cannot share a translation unit with <termios.h>.
 #include <asm/ioctls.h>
 #include <asm/termbits.h>
-#include <cerrno>
 #include <sys/ioctl.h>
+#include <cerrno>
 
 namespace moldcell::devices::detail {
 

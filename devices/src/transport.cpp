@@ -62,7 +62,8 @@ double seconds_since(Clock::time_point t0) {
 }  // namespace
 
 core::Error device_error(const std::string& port, const std::string& what, int err) {
-  return core::Error{core::ErrorCode::Device, port + ": " + what + (err ? ": " + std::string(std::strerror(err)) : "")};
+  return core::Error{core::ErrorCode::Device,
+                     port + ": " + what + (err ? ": " + std::string(std::strerror(err)) : "")};
 }
 
 namespace {
@@ -140,7 +141,8 @@ core::Result<void> FdTransport::write(const char* data, std::size_t size, double
       continue;
     }
     if (++zero_passes > 5)
-      return tl::unexpected(device_error(params_.port, "writes put no bytes on the wire 5 times in a row", 0));
+      return tl::unexpected(
+          device_error(params_.port, "writes put no bytes on the wire 5 times in a row", 0));
     const double left = timeout_s - seconds_since(t0);
     if (left <= 0)
       return tl::unexpected(core::Error{core::ErrorCode::Timeout, params_.port + ": write timed out"});
@@ -213,15 +215,17 @@ class SerialTransport final : public FdTransport {
 
   core::Result<void> apply_settings() override {
     sp_port_config* config = nullptr;
-    if (sp_new_config(&config) != SP_OK) return tl::unexpected(device_error(params_.port, "out of memory", 0));
-    bool ok = sp_set_config_baudrate(config, params_.baud) == SP_OK && sp_set_config_bits(config, 8) == SP_OK &&
-              sp_set_config_parity(config, SP_PARITY_NONE) == SP_OK &&
-              sp_set_config_stopbits(config, 1) == SP_OK &&
-              sp_set_config_flowcontrol(config, SP_FLOWCONTROL_NONE) == SP_OK &&
-              sp_set_config_xon_xoff(config, SP_XONXOFF_DISABLED) == SP_OK &&
-              sp_set_config_cts(config, SP_CTS_IGNORE) == SP_OK && sp_set_config_dsr(config, SP_DSR_IGNORE) == SP_OK &&
-              sp_set_config_dtr(config, params_.dtr ? SP_DTR_ON : SP_DTR_OFF) == SP_OK &&
-              sp_set_config_rts(config, params_.rts ? SP_RTS_ON : SP_RTS_OFF) == SP_OK;
+    if (sp_new_config(&config) != SP_OK)
+      return tl::unexpected(device_error(params_.port, "out of memory", 0));
+    bool ok =
+        sp_set_config_baudrate(config, params_.baud) == SP_OK && sp_set_config_bits(config, 8) == SP_OK &&
+        sp_set_config_parity(config, SP_PARITY_NONE) == SP_OK && sp_set_config_stopbits(config, 1) == SP_OK &&
+        sp_set_config_flowcontrol(config, SP_FLOWCONTROL_NONE) == SP_OK &&
+        sp_set_config_xon_xoff(config, SP_XONXOFF_DISABLED) == SP_OK &&
+        sp_set_config_cts(config, SP_CTS_IGNORE) == SP_OK &&
+        sp_set_config_dsr(config, SP_DSR_IGNORE) == SP_OK &&
+        sp_set_config_dtr(config, params_.dtr ? SP_DTR_ON : SP_DTR_OFF) == SP_OK &&
+        sp_set_config_rts(config, params_.rts ? SP_RTS_ON : SP_RTS_OFF) == SP_OK;
     ok = ok && sp_set_config(port_, config) == SP_OK;
     sp_free_config(config);
     if (!ok) {
@@ -242,18 +246,30 @@ class SerialTransport final : public FdTransport {
 
 speed_t standard_speed(int baud) {
   switch (baud) {
-    case 9600: return B9600;
-    case 19200: return B19200;
-    case 38400: return B38400;
-    case 57600: return B57600;
-    case 115200: return B115200;
-    case 230400: return B230400;
-    case 460800: return B460800;
-    case 500000: return B500000;
-    case 576000: return B576000;
-    case 921600: return B921600;
-    case 1000000: return B1000000;
-    default: return 0;
+    case 9600:
+      return B9600;
+    case 19200:
+      return B19200;
+    case 38400:
+      return B38400;
+    case 57600:
+      return B57600;
+    case 115200:
+      return B115200;
+    case 230400:
+      return B230400;
+    case 460800:
+      return B460800;
+    case 500000:
+      return B500000;
+    case 576000:
+      return B576000;
+    case 921600:
+      return B921600;
+    case 1000000:
+      return B1000000;
+    default:
+      return 0;
   }
 }
 
@@ -315,10 +331,12 @@ class TermiosTransport final : public FdTransport {
       ::cfsetispeed(&tio, speed);
       ::cfsetospeed(&tio, speed);
     }
-    if (::tcsetattr(fd_, TCSANOW, &tio) != 0) return tl::unexpected(device_error(params_.port, "tcsetattr", errno));
+    if (::tcsetattr(fd_, TCSANOW, &tio) != 0)
+      return tl::unexpected(device_error(params_.port, "tcsetattr", errno));
     if (!speed) {
       if (int err = set_custom_baud(fd_, params_.baud); err != 0)
-        return tl::unexpected(device_error(params_.port, "cannot set " + std::to_string(params_.baud) + " baud", err));
+        return tl::unexpected(
+            device_error(params_.port, "cannot set " + std::to_string(params_.baud) + " baud", err));
     }
     // Modem lines: a pty has none (the ioctl fails with EINVAL/ENOTTY), a real tty gets them.
     int dtr = TIOCM_DTR, rts = TIOCM_RTS;
@@ -435,7 +453,8 @@ core::Result<std::unique_ptr<Transport>> open_transport(const TransportParams& p
     if (auto r = t->open_port(); !r) return tl::unexpected(r.error());
     return std::unique_ptr<Transport>(std::move(t));
   }
-  if (params.baud <= 0) return core::fail(core::ErrorCode::InvalidArgument, params.port + ": baud must be positive");
+  if (params.baud <= 0)
+    return core::fail(core::ErrorCode::InvalidArgument, params.port + ": baud must be positive");
   std::error_code ec;
   if (!std::filesystem::exists(params.port, ec))
     return core::fail(core::ErrorCode::Device, params.port + ": no such port (is the printer plugged in?)");
@@ -443,7 +462,8 @@ core::Result<std::unique_ptr<Transport>> open_transport(const TransportParams& p
   const std::string device = std::filesystem::canonical(params.port, ec).string();
   auto serial = std::make_unique<SerialTransport>(params, ec ? params.port : device);
   if (auto r = serial->open_port(); r) return std::unique_ptr<Transport>(std::move(serial));
-  core::logger("devices")->debug("{}: libserialport refused the port, opening it through termios", params.port);
+  core::logger("devices")->debug("{}: libserialport refused the port, opening it through termios",
+                                 params.port);
   auto tty = std::make_unique<TermiosTransport>(params);
   if (auto r = tty->open_port(); !r) return tl::unexpected(r.error());
   return std::unique_ptr<Transport>(std::move(tty));

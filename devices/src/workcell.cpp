@@ -198,7 +198,8 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
   if (!j->is_object()) return fail(ErrorCode::Config, ctx + ": the workcell file must be a JSON object");
   std::vector<std::string> problems;
   for (const auto& [k, _] : j->items())
-    if (k != "name" && k != "journal" && k != "printers" && k != "jobs") problems.push_back("unknown key " + k);
+    if (k != "name" && k != "journal" && k != "printers" && k != "jobs")
+      problems.push_back("unknown key " + k);
   Workcell cell;
   cell.file = path;
   const auto base = path.parent_path().empty() ? std::filesystem::path(".") : path.parent_path();
@@ -209,7 +210,8 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
                                    (*j)["name"].type_name()));
   else if (j->contains("name"))
     cell.name = (*j)["name"].get<std::string>();
-  if (j->contains("journal") && !(*j)["journal"].is_string()) problems.push_back("\"journal\" must be a string");
+  if (j->contains("journal") && !(*j)["journal"].is_string())
+    problems.push_back("\"journal\" must be a string");
   cell.journal_path = j->contains("journal") && (*j)["journal"].is_string()
                           ? resolve(base, (*j)["journal"].get<std::string>())
                           : std::filesystem::path(path.string() + ".journal.sqlite");
@@ -226,7 +228,8 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
   if (!j->contains("printers") || !(*j)["printers"].is_array() || (*j)["printers"].empty())
     problems.push_back("\"printers\" must be a non-empty array");
   if (!j->contains("jobs") || !(*j)["jobs"].is_array()) problems.push_back("\"jobs\" must be an array");
-  if (!problems.empty()) return fail(ErrorCode::Config, fmt::format("{}: {}", ctx, fmt::join(problems, "; ")));
+  if (!problems.empty())
+    return fail(ErrorCode::Config, fmt::format("{}: {}", ctx, fmt::join(problems, "; ")));
 
   std::set<std::string> printer_names;
   for (std::size_t i = 0; i < (*j)["printers"].size(); ++i) {
@@ -242,15 +245,19 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
       entry.erase("sim");
     }
     PrinterEntry e;
-    if (auto r = core::apply_json(entry, [&](core::FieldVisitor& v) { describe(e, v); }, where); !r) {
+    if (auto r = core::apply_json(
+            entry, [&](core::FieldVisitor& v) { describe(e, v); }, where);
+        !r) {
       problems.push_back(r.error().message);
       continue;
     }
     if (e.name.empty()) problems.push_back(where + ": \"name\" is required");
-    if (!printer_names.insert(e.name).second) problems.push_back(where + ": printer name " + e.name + " repeats");
+    if (!printer_names.insert(e.name).second)
+      problems.push_back(where + ": printer name " + e.name + " repeats");
     if (e.port.empty() && p.sim_json.empty())
-      problems.push_back(where + ": give \"port\" (a real printer), \"sim\" (a simulated one) or both (a "
-                                 "simulator started apart, reachable at port)");
+      problems.push_back(where +
+                         ": give \"port\" (a real printer), \"sim\" (a simulated one) or both (a "
+                         "simulator started apart, reachable at port)");
     p.name = e.name;
     p.port = e.port;
     p.material = e.material;
@@ -271,8 +278,10 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
         problems.push_back(mat.error().message);
         continue;
       }
-      if (const auto* f = std::get_if<core::FilamentProfile>(&*mat)) p.material = f->name;
-      else problems.push_back(where + ": \"material\" " + e.material + " is a casting material, not a filament");
+      if (const auto* f = std::get_if<core::FilamentProfile>(&*mat))
+        p.material = f->name;
+      else
+        problems.push_back(where + ": \"material\" " + e.material + " is a casting material, not a filament");
     }
     cell.printers.push_back(std::move(p));
   }
@@ -282,7 +291,8 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
   for (std::size_t i = 0; i < (*j)["jobs"].size(); ++i) {
     const std::string where = fmt::format("{}: jobs[{}]", ctx, i);
     JobEntry e;
-    if (auto r = core::apply_json((*j)["jobs"][i], [&](core::FieldVisitor& v) { describe(e, v); }, where); !r) {
+    if (auto r = core::apply_json((*j)["jobs"][i], [&](core::FieldVisitor& v) { describe(e, v); }, where);
+        !r) {
       problems.push_back(r.error().message);
       continue;
     }
@@ -320,7 +330,8 @@ core::Result<Workcell> load_workcell(const std::filesystem::path& path) {
     for (int c = 0; c < e.copies; ++c) {
       WorkcellJob copy = job;
       copy.name = c == 0 ? e.name : fmt::format("{}#{}", e.name, c + 1);
-      if (!job_names.insert(copy.name).second) problems.push_back(where + ": job name " + copy.name + " repeats");
+      if (!job_names.insert(copy.name).second)
+        problems.push_back(where + ": job name " + copy.name + " repeats");
       cell.jobs.push_back(std::move(copy));
     }
   }
@@ -332,22 +343,25 @@ std::string fit_problem(const WorkcellJob& job, const WorkcellPrinter& printer) 
   const auto& n = job.needs;
   const auto& p = printer.profile;
   std::vector<std::string> why;
-  if (!job.printer.empty() && job.printer != printer.name) why.push_back("the job is pinned to " + job.printer);
+  if (!job.printer.empty() && job.printer != printer.name)
+    why.push_back("the job is pinned to " + job.printer);
   constexpr double tol = 0.5;
   if (!n.part_extents.empty()) {
     const auto& b = n.part_extents;
     if (b.min.x < -tol || b.min.y < -tol || b.max.x > p.bed_x_mm + tol || b.max.y > p.bed_y_mm + tol)
-      why.push_back(fmt::format("the part spans X {:.1f}..{:.1f} Y {:.1f}..{:.1f} mm, the bed is {:.0f} x {:.0f} mm",
-                                b.min.x, b.max.x, b.min.y, b.max.y, p.bed_x_mm, p.bed_y_mm));
+      why.push_back(
+          fmt::format("the part spans X {:.1f}..{:.1f} Y {:.1f}..{:.1f} mm, the bed is {:.0f} x {:.0f} mm",
+                      b.min.x, b.max.x, b.min.y, b.max.y, p.bed_x_mm, p.bed_y_mm));
     if (b.max.z > p.max_z_mm + tol)
-      why.push_back(fmt::format("the part is {:.1f} mm tall, the printer reaches {:.0f} mm", b.max.z, p.max_z_mm));
+      why.push_back(
+          fmt::format("the part is {:.1f} mm tall, the printer reaches {:.0f} mm", b.max.z, p.max_z_mm));
   }
   if (n.nozzle_diameter_mm > 0 && std::abs(n.nozzle_diameter_mm - p.nozzle_diameter_mm) > 0.01)
-    why.push_back(fmt::format("the job needs a {:.2f} mm nozzle, the printer has {:.2f} mm", n.nozzle_diameter_mm,
-                              p.nozzle_diameter_mm));
+    why.push_back(fmt::format("the job needs a {:.2f} mm nozzle, the printer has {:.2f} mm",
+                              n.nozzle_diameter_mm, p.nozzle_diameter_mm));
   if (n.filament_diameter_mm > 0 && std::abs(n.filament_diameter_mm - p.filament_diameter_mm) > 0.05)
-    why.push_back(fmt::format("the job needs {:.2f} mm filament, the printer takes {:.2f} mm", n.filament_diameter_mm,
-                              p.filament_diameter_mm));
+    why.push_back(fmt::format("the job needs {:.2f} mm filament, the printer takes {:.2f} mm",
+                              n.filament_diameter_mm, p.filament_diameter_mm));
   if (!n.material.empty() && lower(n.material) != lower(printer.material))
     why.push_back(fmt::format("the job needs {}, the printer has {} loaded", n.material,
                               printer.material.empty() ? "no declared material" : printer.material));
@@ -361,11 +375,14 @@ FitPlan plan_fits(const Workcell& cell) {
     std::vector<std::string> reasons;
     for (std::size_t p = 0; p < cell.printers.size(); ++p) {
       auto why = fit_problem(cell.jobs[j], cell.printers[p]);
-      if (why.empty()) plan.candidates[p].push_back(j);
-      else reasons.push_back(cell.printers[p].name + ": " + why);
+      if (why.empty())
+        plan.candidates[p].push_back(j);
+      else
+        reasons.push_back(cell.printers[p].name + ": " + why);
     }
     if (reasons.size() == cell.printers.size())
-      plan.unfit.emplace_back(j, fmt::format("no printer fits job {} ({})", cell.jobs[j].name, fmt::join(reasons, "; ")));
+      plan.unfit.emplace_back(
+          j, fmt::format("no printer fits job {} ({})", cell.jobs[j].name, fmt::join(reasons, "; ")));
   }
   return plan;
 }

@@ -33,8 +33,8 @@ constexpr const char* kSafeStop[] = {"M104 S0", "M140 S0", "M107", "M84"};
 
 }  // namespace
 
-core::Result<ProbeResult> probe_last_line(const std::string& port, int baud, bool dtr, std::int64_t probe_line,
-                                          double timeout_s) {
+core::Result<ProbeResult> probe_last_line(const std::string& port, int baud, bool dtr,
+                                          std::int64_t probe_line, double timeout_s) {
   TransportParams tp;
   tp.port = port;
   tp.baud = baud;
@@ -93,9 +93,9 @@ struct WorkcellRunner::Impl {
   mutable std::mutex mutex;  // guards snaps, live, live_job, user_cancels, ports, identities
   std::vector<PrinterSnapshot> snaps;
   std::vector<PrinterSession*> live;
-  std::vector<std::string> live_job;               // the job each live session streams
-  std::map<std::string, std::string> user_cancels;  // `workcell cancel` requests: job -> reason
-  std::vector<std::string> ports;                  // where each printer is now (re-discovery may move it)
+  std::vector<std::string> live_job;                   // the job each live session streams
+  std::map<std::string, std::string> user_cancels;     // `workcell cancel` requests: job -> reason
+  std::vector<std::string> ports;                      // where each printer is now (re-discovery may move it)
   std::vector<std::optional<UsbIdentity>> identities;  // seen at connect, for re-discovery
   std::atomic<bool> cancelling{false};
   std::shared_ptr<spdlog::logger> log = core::logger("devices");
@@ -107,7 +107,8 @@ struct WorkcellRunner::Impl {
     f(snaps[p]);
   }
 
-  void event(const std::string& kind, const std::string& job, const std::string& printer, const std::string& detail) {
+  void event(const std::string& kind, const std::string& job, const std::string& printer,
+             const std::string& detail) {
     log->info("{} {} on {}: {}", kind, job, printer, detail);
     if (auto r = journal->log_event({0, job, printer, kind, detail}); !r) log->warn("{}", r.error().message);
   }
@@ -229,7 +230,8 @@ struct WorkcellRunner::Impl {
     void on_host_line(std::uint64_t line_number) override {
       // Not a job command: recovery must not count it when it maps the printer's line counter.
       if (journal_error_) return;
-      if (auto r = impl_.journal->host_line(job_, static_cast<std::int64_t>(line_number)); !r) fail_journal(r.error());
+      if (auto r = impl_.journal->host_line(job_, static_cast<std::int64_t>(line_number)); !r)
+        fail_journal(r.error());
     }
     void on_progress(const JobProgress& p) override {
       impl_.set_snap(printer_, [&](PrinterSnapshot& s) {
@@ -354,8 +356,8 @@ struct WorkcellRunner::Impl {
           result.executed_index, job.program.commands.size());
     } else if (result.state == JobState::Cancelled) {
       state = JournalJobState::Cancelled;
-      msg = by_user ? fmt::format("{}: stopped at command {} of {}; heaters and fan off, parked, motors off", *by_user,
-                                  result.next_index, job.program.commands.size())
+      msg = by_user ? fmt::format("{}: stopped at command {} of {}; heaters and fan off, parked, motors off",
+                                  *by_user, result.next_index, job.program.commands.size())
                     : (result.error ? result.error->message : "cancelled");
     } else {
       msg = result.error ? result.error->message : "failed";
@@ -380,7 +382,8 @@ struct WorkcellRunner::Impl {
     if (auto r = journal->flush(); !r) log->error("{}", r.error().message);
     const std::string lost = result.error ? result.error->message : "the link was lost";
     event("disconnected", job.name, printer.name,
-          fmt::format("{}; waiting up to {:.0f} s for the printer to come back", lost, params.reconnect_timeout_s));
+          fmt::format("{}; waiting up to {:.0f} s for the printer to come back", lost,
+                      params.reconnect_timeout_s));
     set_snap(p, [&](PrinterSnapshot& s) {
       s.state = "reconnecting";
       s.message = lost;
@@ -388,7 +391,8 @@ struct WorkcellRunner::Impl {
     session.reset();
     const double deadline = steady_now() + params.reconnect_timeout_s;
     std::optional<std::string> port;
-    while (!(port = present_port(p)) && steady_now() < deadline && !cancelling.load() && !user_cancel(job.name))
+    while (!(port = present_port(p)) && steady_now() < deadline && !cancelling.load() &&
+           !user_cancel(job.name))
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     auto row = journal->job(job.name);
     if (!row || !*row) {
@@ -396,9 +400,11 @@ struct WorkcellRunner::Impl {
       return false;
     }
     if (!port) {
-      const std::string why = user_cancel(job.name) ? *user_cancel(job.name) + " while the printer was away"
-                              : cancelling.load()   ? std::string("the controller was stopped while the printer was away")
-                                                    : fmt::format("it did not come back within {:.0f} s", params.reconnect_timeout_s);
+      const std::string why =
+          user_cancel(job.name) ? *user_cancel(job.name) + " while the printer was away"
+          : cancelling.load()
+              ? std::string("the controller was stopped while the printer was away")
+              : fmt::format("it did not come back within {:.0f} s", params.reconnect_timeout_s);
       finish(job.name, JournalJobState::Failed, (*row)->next_index, lost + "; " + why, printer.name);
       set_snap(p, [](PrinterSnapshot& s) { s.state = "offline"; });
       return false;
@@ -424,7 +430,8 @@ struct WorkcellRunner::Impl {
       auto s = connect(p);
       if (!s) {
         finish(row.name, JournalJobState::Failed, next,
-               fmt::format("{}; the printer could not be reached to turn its heaters off: {}", why, s.error().message),
+               fmt::format("{}; the printer could not be reached to turn its heaters off: {}", why,
+                           s.error().message),
                printer.name);
         return;
       }
@@ -433,7 +440,8 @@ struct WorkcellRunner::Impl {
     for (const char* command : kSafeStop) {
       if (auto r = session->execute(command, 10); !r) {
         finish(row.name, JournalJobState::Failed, next,
-               fmt::format("{}; `{}` failed while cancelling: {}", why, command, r.error().message), printer.name);
+               fmt::format("{}; `{}` failed while cancelling: {}", why, command, r.error().message),
+               printer.name);
         return;
       }
     }
@@ -446,9 +454,10 @@ struct WorkcellRunner::Impl {
   bool recover(std::size_t p, const JournalJob& row, std::unique_ptr<PrinterSession>& session,
                const std::string& context = "interrupted") {
     const auto& printer = cell.printers[p];
-    const std::string bracket = fmt::format("the journal had commands [0, {}) acknowledged and none sent at or "
-                                            "above {} of {}",
-                                            row.next_index, row.sent_limit, row.command_count);
+    const std::string bracket = fmt::format(
+        "the journal had commands [0, {}) acknowledged and none sent at or "
+        "above {} of {}",
+        row.next_index, row.sent_limit, row.command_count);
     auto it = job_index.find(row.name);
     if (it == job_index.end()) {
       cancel_interrupted(p, row, row.next_index,
@@ -458,13 +467,13 @@ struct WorkcellRunner::Impl {
       return false;
     }
     if (auto reason = user_cancel(row.name)) {
-      cancel_interrupted(p, row, row.next_index, fmt::format("{} ({}; not resumed: {})", *reason, context, bracket),
-                         session);
+      cancel_interrupted(p, row, row.next_index,
+                         fmt::format("{} ({}; not resumed: {})", *reason, context, bracket), session);
       return false;
     }
     if (params.on_interrupted == "cancel" && context == "interrupted") {
-      cancel_interrupted(p, row, row.next_index, "interrupted; cancelled by on_interrupted=cancel (" + bracket + ")",
-                         session);
+      cancel_interrupted(p, row, row.next_index,
+                         "interrupted; cancelled by on_interrupted=cancel (" + bracket + ")", session);
       return false;
     }
     set_snap(p, [&](PrinterSnapshot& s) {
@@ -475,7 +484,8 @@ struct WorkcellRunner::Impl {
     });
     const std::int64_t probe_line = std::max<std::int64_t>(row.last_line_number, 0) + 100000 +
                                     static_cast<std::int64_t>(row.sent_limit - row.next_index);
-    auto probe = probe_last_line(port_of(p), printer.profile.baud, params.dtr, probe_line, params.probe_timeout_s);
+    auto probe =
+        probe_last_line(port_of(p), printer.profile.baud, params.dtr, probe_line, params.probe_timeout_s);
     std::string why;
     std::optional<std::size_t> k;
     if (!probe) {
@@ -483,14 +493,17 @@ struct WorkcellRunner::Impl {
     } else if (probe->reset) {
       why = "the printer rebooted when its port was opened (its queue and position are lost)";
     } else if (!probe->last_line) {
-      why = fmt::format("the printer did not report its last line number within {} s", params.probe_timeout_s);
+      why =
+          fmt::format("the printer did not report its last line number within {} s", params.probe_timeout_s);
     } else if (*probe->last_line < row.last_line_number) {
-      why = fmt::format("the printer's line counter is back at {} (the journal had line {} acknowledged): it "
-                        "restarted and lost what it held",
-                        *probe->last_line, row.last_line_number);
+      why = fmt::format(
+          "the printer's line counter is back at {} (the journal had line {} acknowledged): it "
+          "restarted and lost what it held",
+          *probe->last_line, row.last_line_number);
     } else if (row.last_line_number < 0) {
-      why = fmt::format("the printer holds line {}, but no acknowledgement was journalled yet to map it to a command",
-                        *probe->last_line);
+      why = fmt::format(
+          "the printer holds line {}, but no acknowledgement was journalled yet to map it to a command",
+          *probe->last_line);
     } else {
       // Lines above the last journalled acknowledgement, less those the session numbered for
       // itself (polls, recovery M105s), are the commands the printer holds beyond next_index.
@@ -504,19 +517,22 @@ struct WorkcellRunner::Impl {
             session);
         return false;
       }
-      const auto own_held = std::count_if(own->begin(), own->end(), [&](std::int64_t l) { return l <= *probe->last_line; });
+      const auto own_held =
+          std::count_if(own->begin(), own->end(), [&](std::int64_t l) { return l <= *probe->last_line; });
       const std::int64_t candidate =
           static_cast<std::int64_t>(row.next_index) + (*probe->last_line - row.last_line_number) - own_held;
-      if (candidate < static_cast<std::int64_t>(row.next_index) || candidate > static_cast<std::int64_t>(row.sent_limit) ||
+      if (candidate < static_cast<std::int64_t>(row.next_index) ||
+          candidate > static_cast<std::int64_t>(row.sent_limit) ||
           candidate > static_cast<std::int64_t>(row.command_count))
-        why = fmt::format("the printer holds line {}, which maps to command {} outside what could have been sent",
-                          *probe->last_line, candidate);
+        why = fmt::format(
+            "the printer holds line {}, which maps to command {} outside what could have been sent",
+            *probe->last_line, candidate);
       else
         k = static_cast<std::size_t>(candidate);
     }
     if (!k) {
-      cancel_interrupted(p, row, row.next_index, context + " and not resumable: " + why + " (" + bracket + ")",
-                         session);
+      cancel_interrupted(p, row, row.next_index,
+                         context + " and not resumable: " + why + " (" + bracket + ")", session);
       return false;
     }
     const std::string found = fmt::format("the printer holds commands [0, {}) (its last line is {}); {}", *k,
@@ -532,16 +548,15 @@ struct WorkcellRunner::Impl {
     }
     event("recovered", row.name, printer.name, context + ": " + found);
     if (*k == row.command_count) {
-      finish(row.name, JournalJobState::Done, *k, "every command reached the printer before the controller stopped",
-             printer.name);
+      finish(row.name, JournalJobState::Done, *k,
+             "every command reached the printer before the controller stopped", printer.name);
       return true;
     }
     if (!session) {
       auto s = connect(p);
       if (!s) {
-        finish(row.name, JournalJobState::Failed, *k, "recovered, but the printer could not be reconnected: " +
-                                                          s.error().message,
-               printer.name);
+        finish(row.name, JournalJobState::Failed, *k,
+               "recovered, but the printer could not be reconnected: " + s.error().message, printer.name);
         return false;
       }
       session = std::move(*s);
@@ -639,11 +654,21 @@ WorkcellReport make_report(const std::vector<JournalJob>& rows) {
   for (const auto& r : rows) {
     report.jobs.push_back(r);
     switch (r.state) {
-      case JournalJobState::Done: ++report.done; break;
-      case JournalJobState::Failed: ++report.failed; break;
-      case JournalJobState::Cancelled: ++report.cancelled; break;
-      case JournalJobState::Queued: ++report.queued; break;
-      case JournalJobState::Printing: ++report.interrupted; break;
+      case JournalJobState::Done:
+        ++report.done;
+        break;
+      case JournalJobState::Failed:
+        ++report.failed;
+        break;
+      case JournalJobState::Cancelled:
+        ++report.cancelled;
+        break;
+      case JournalJobState::Queued:
+        ++report.queued;
+        break;
+      case JournalJobState::Printing:
+        ++report.interrupted;
+        break;
       case JournalJobState::Interrupted:
         ++report.interrupted;
         break;
@@ -755,7 +780,8 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
     if (all) impl.cancelling.store(true);
     std::lock_guard lock(impl.mutex);
     for (std::size_t p = 0; p < impl.live.size(); ++p)
-      if (impl.live[p] && cancelled[p] != impl.live_job[p] && (all || impl.user_cancels.count(impl.live_job[p]))) {
+      if (impl.live[p] && cancelled[p] != impl.live_job[p] &&
+          (all || impl.user_cancels.count(impl.live_job[p]))) {
         impl.live[p]->cancel();
         cancelled[p] = impl.live_job[p];
       }
@@ -775,12 +801,14 @@ core::Result<WorkcellReport> WorkcellRunner::run(core::Progress& cancel) {
   return report;
 }
 
-core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& journal_path, const std::string& job,
-                                                   const std::string& printer, const std::string& reason) {
+core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& journal_path,
+                                                   const std::string& job, const std::string& printer,
+                                                   const std::string& reason) {
   if (job.empty() == printer.empty())
     return fail(ErrorCode::InvalidArgument, "name either a job or a printer (--printer) to cancel");
   if (!std::filesystem::exists(journal_path))
-    return fail(ErrorCode::FileNotFound, journal_path.string() + ": no journal yet (the workcell has not run)");
+    return fail(ErrorCode::FileNotFound,
+                journal_path.string() + ": no journal yet (the workcell has not run)");
   // Holding the lock means no controller runs: a queued job can then be cancelled at once.
   JournalParams jp;
   auto journal = Journal::open(journal_path, jp);
@@ -795,11 +823,12 @@ core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& 
   if (!rows) return tl::unexpected(rows.error());
   const JournalJob* target = nullptr;
   for (const auto& r : *rows)
-    if (job.empty() ? (r.state == JournalJobState::Printing && r.printer == printer) : r.name == job) target = &r;
+    if (job.empty() ? (r.state == JournalJobState::Printing && r.printer == printer) : r.name == job)
+      target = &r;
   if (!target)
-    return fail(ErrorCode::InvalidArgument, job.empty() ? fmt::format("{}: nothing is printing on {}",
-                                                                      journal_path.string(), printer)
-                                                        : fmt::format("{}: no job named {}", journal_path.string(), job));
+    return fail(ErrorCode::InvalidArgument,
+                job.empty() ? fmt::format("{}: nothing is printing on {}", journal_path.string(), printer)
+                            : fmt::format("{}: no job named {}", journal_path.string(), job));
   if (target->state != JournalJobState::Queued && target->state != JournalJobState::Printing &&
       target->state != JournalJobState::Interrupted)
     return fail(ErrorCode::InvalidArgument,
@@ -816,15 +845,19 @@ core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& 
     return CancelTicket{target->name, false, true};
   }
   if (auto r = (*journal)->request_cancel(target->name, reason); !r) return tl::unexpected(r.error());
-  if (auto r = (*journal)->log_event({0, target->name, target->printer, "note", "cancel requested: " + reason}); !r)
+  if (auto r =
+          (*journal)->log_event({0, target->name, target->printer, "note", "cancel requested: " + reason});
+      !r)
     return tl::unexpected(r.error());
   return CancelTicket{target->name, controller_running, false};
 }
 
-core::Result<WorkcellReport> read_workcell_status(const std::filesystem::path& journal_path, std::size_t events) {
+core::Result<WorkcellReport> read_workcell_status(const std::filesystem::path& journal_path,
+                                                  std::size_t events) {
   if (!std::filesystem::exists(journal_path))
-    return fail(ErrorCode::FileNotFound,
-                journal_path.string() + ": no journal yet (the workcell has not run; start it with `workcell run`)");
+    return fail(
+        ErrorCode::FileNotFound,
+        journal_path.string() + ": no journal yet (the workcell has not run; start it with `workcell run`)");
   JournalParams jp;
   jp.exclusive = false;
   auto journal = Journal::open(journal_path, jp);

@@ -62,13 +62,15 @@ core::Result<AnalysisSurface> analysis_surface(const core::Mesh& mesh, const Ana
   for (const auto& t : mesh.triangles)
     if (sm.add_face(SurfaceMesh::Vertex_index(t[0]), SurfaceMesh::Vertex_index(t[1]),
                     SurfaceMesh::Vertex_index(t[2])) == SurfaceMesh::null_face())
-      return core::fail(core::ErrorCode::InvalidMesh, "the surface is not manifold (a face could not be added)");
+      return core::fail(core::ErrorCode::InvalidMesh,
+                        "the surface is not manifold (a face could not be added)");
   bool cancelled = false;
   std::size_t steps = 0;
   const StopOrCancel stop{SMS::Edge_length_stop_predicate<double>(threshold), &progress, &cancelled, &steps};
-  SMS::edge_collapse(sm, stop,
-                     CGAL::parameters::get_cost(SMS::Edge_length_cost<SurfaceMesh>())
-                         .get_placement(SMS::Bounded_normal_change_placement<SMS::Midpoint_placement<SurfaceMesh>>()));
+  SMS::edge_collapse(
+      sm, stop,
+      CGAL::parameters::get_cost(SMS::Edge_length_cost<SurfaceMesh>())
+          .get_placement(SMS::Bounded_normal_change_placement<SMS::Midpoint_placement<SurfaceMesh>>()));
   if (cancelled) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
   progress.update("analysis surface", 0.8);
   sm.collect_garbage();
@@ -81,7 +83,8 @@ core::Result<AnalysisSurface> analysis_surface(const core::Mesh& mesh, const Ana
   for (auto f : sm.faces()) {
     core::Triangle t{};
     int k = 0;
-    for (auto v : CGAL::vertices_around_face(sm.halfedge(f), sm)) t[k++] = static_cast<std::uint32_t>(v.idx());
+    for (auto v : CGAL::vertices_around_face(sm.halfedge(f), sm))
+      t[k++] = static_cast<std::uint32_t>(v.idx());
     result.triangles.push_back(t);
   }
   // Collapses can fold the surface onto itself where two parts are close; TetGen needs it clean.

@@ -15,8 +15,8 @@ constexpr int kFaceEdges[4][3] = {{3, 4, 5}, {1, 2, 5}, {0, 2, 4}, {0, 1, 3}};
 
 CutComplex cut_complex(const TetVolume& volume, const std::vector<std::array<std::int32_t, 4>>& tet_neighbors,
                        const EdgeGraph& graph, const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
-                       const std::vector<std::uint8_t>& cut, const std::vector<std::int32_t>& object_face_shell,
-                       int shells) {
+                       const std::vector<std::uint8_t>& cut,
+                       const std::vector<std::int32_t>& object_face_shell, int shells) {
   const auto nv = volume.points.size();
   const auto ne = graph.edges.size();
   const auto nt = volume.tets.size();
@@ -54,8 +54,8 @@ CutComplex cut_complex(const TetVolume& volume, const std::vector<std::array<std
     for (int k = 0; k < 4; ++k) {
       const auto nb = tet_neighbors[t][k];
       if (nb >= 0 && static_cast<std::size_t>(nb) < t) continue;  // each face once
-      const bool face_removed = (mask >> kFaceEdges[k][0] & 1) | (mask >> kFaceEdges[k][1] & 1) |
-                                (mask >> kFaceEdges[k][2] & 1);
+      const bool face_removed =
+          (mask >> kFaceEdges[k][0] & 1) | (mask >> kFaceEdges[k][1] & 1) | (mask >> kFaceEdges[k][2] & 1);
       if (!face_removed) {
         ++chi[piece[volume.tets[t][(k + 1) % 4]]];
         continue;
@@ -66,7 +66,8 @@ CutComplex cut_complex(const TetVolume& volume, const std::vector<std::array<std
       } else {
         const auto corner = volume.tets[t][(k + 1) % 4];
         const bool on_hull = volume.point_kind[corner] == static_cast<std::uint8_t>(PointKind::Hull);
-        const std::uint32_t node = on_hull ? outside : outside + 1 + static_cast<std::uint32_t>(point_shell[corner]);
+        const std::uint32_t node =
+            on_hull ? outside : outside + 1 + static_cast<std::uint32_t>(point_shell[corner]);
         comp.unite(static_cast<std::uint32_t>(t), node);
       }
     }

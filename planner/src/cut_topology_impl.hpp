@@ -22,7 +22,7 @@ struct CutComplex {
 /// `object_face_shell` per object face; `shells` their count.
 CutComplex cut_complex(const TetVolume& volume, const std::vector<std::array<std::int32_t, 4>>& tet_neighbors,
                        const EdgeGraph& graph, const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
-                       const std::vector<std::uint8_t>& cut, const std::vector<std::int32_t>& object_face_shell,
-                       int shells);
+                       const std::vector<std::uint8_t>& cut,
+                       const std::vector<std::int32_t>& object_face_shell, int shells);
 
 }  // namespace moldcell::planner

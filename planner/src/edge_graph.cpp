@@ -72,7 +72,7 @@ EdgeGraph build_edge_graph(std::size_t n, std::span<const std::array<std::uint32
 }
 
 std::vector<std::array<std::uint32_t, 6>> tet_edge_ids(const EdgeGraph& graph,
-                                                      std::span<const std::array<std::uint32_t, 4>> tets) {
+                                                       std::span<const std::array<std::uint32_t, 4>> tets) {
   std::vector<std::array<std::uint32_t, 6>> ids(tets.size());
   for (std::size_t t = 0; t < tets.size(); ++t)
     for (int e = 0; e < 6; ++e) {
@@ -83,7 +83,8 @@ std::vector<std::array<std::uint32_t, 6>> tet_edge_ids(const EdgeGraph& graph,
 }
 
 ShortestPathForest multi_source_dijkstra(const EdgeGraph& graph, std::span<const double> edge_weight,
-                                         std::span<const std::uint32_t> sources, std::span<const double> offset) {
+                                         std::span<const std::uint32_t> sources,
+                                         std::span<const double> offset) {
   const auto n = graph.vertex_count();
   MOLDCELL_ASSERT(edge_weight.size() == graph.edges.size() && offset.size() == sources.size());
   ShortestPathForest f;

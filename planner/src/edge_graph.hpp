@@ -32,18 +32,19 @@ EdgeGraph build_edge_graph(std::size_t vertex_count, std::span<const std::array<
 EdgeGraph build_edge_graph(std::size_t vertex_count, std::span<const std::array<std::uint32_t, 2>> edges);
 /// Per tet, the edge ids of its local edges in kTetEdges order.
 std::vector<std::array<std::uint32_t, 6>> tet_edge_ids(const EdgeGraph& graph,
-                                                      std::span<const std::array<std::uint32_t, 4>> tets);
+                                                       std::span<const std::array<std::uint32_t, 4>> tets);
 
 /// The shortest-path forest of a multi-source Dijkstra.
 struct ShortestPathForest {
-  std::vector<double> distance;           ///< +inf when unreachable
-  std::vector<std::uint32_t> destination; ///< the source the shortest path ends at, kNone if unreachable
-  std::vector<std::uint32_t> predecessor; ///< next vertex towards the destination, kNone at sources
+  std::vector<double> distance;            ///< +inf when unreachable
+  std::vector<std::uint32_t> destination;  ///< the source the shortest path ends at, kNone if unreachable
+  std::vector<std::uint32_t> predecessor;  ///< next vertex towards the destination, kNone at sources
 };
 
 /// One Dijkstra from every source s at initial distance offset[s] (λ_w); edge_weight per edge id,
 /// non-negative. Ties are broken towards the smaller vertex id so the result is deterministic.
 ShortestPathForest multi_source_dijkstra(const EdgeGraph& graph, std::span<const double> edge_weight,
-                                         std::span<const std::uint32_t> sources, std::span<const double> offset);
+                                         std::span<const std::uint32_t> sources,
+                                         std::span<const double> offset);
 
 }  // namespace moldcell::planner

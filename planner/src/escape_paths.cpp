@@ -68,7 +68,8 @@ double squared_distance(const core::Vec3& p, const core::Vec3& a, const core::Ve
   const double vb = d5 * d2 - d1 * d6;
   if (vb <= 0 && d2 >= 0 && d6 <= 0) return sq(ap - ac * (d2 / (d2 - d6)));
   const double va = d3 * d6 - d5 * d4;
-  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return sq(bp - (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
+  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0)
+    return sq(bp - (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
   const double denom = 1 / (va + vb + vc);
   return sq(ap - ab * (vb * denom) - ac * (vc * denom));
 }
@@ -119,26 +120,28 @@ core::Result<DistanceField> distance_to_object(const TetVolume& volume, const Ed
   layer_begin.push_back(static_cast<std::uint32_t>(order.size()));
   std::atomic<bool> cancelled{false};
   for (std::size_t l = 0; l + 1 < layer_begin.size(); ++l) {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(layer_begin[l], layer_begin[l + 1], 1024), [&](const auto& r) {
-      if (progress.cancelled()) cancelled = true;
-      if (cancelled) return;
-      for (auto k = r.begin(); k != r.end(); ++k) {
-        const auto i = order[k];
-        if (volume.point_kind[i] == static_cast<std::uint8_t>(PointKind::Object)) {
-          closest[i] = {volume.points[i], kNone};
-          continue;
-        }
-        SurfaceIndex::Closest hint{};
-        bool hinted = false;
-        if (const auto h = hint_of[i]; h != kNone) {
-          if (closest[h].face != kNone) hint = closest[h], hinted = true;
-          else if (h < object_mesh.vertices.size() && around.offset[h + 1] > around.offset[h])
-            hint = {volume.points[h], around.face[around.offset[h]]}, hinted = true;
-        }
-        closest[i] = hinted ? object.closest(volume.points[i], hint) : object.closest(volume.points[i]);
-        field.point[i] = core::norm(closest[i].point - volume.points[i]);
-      }
-    });
+    tbb::parallel_for(
+        tbb::blocked_range<std::size_t>(layer_begin[l], layer_begin[l + 1], 1024), [&](const auto& r) {
+          if (progress.cancelled()) cancelled = true;
+          if (cancelled) return;
+          for (auto k = r.begin(); k != r.end(); ++k) {
+            const auto i = order[k];
+            if (volume.point_kind[i] == static_cast<std::uint8_t>(PointKind::Object)) {
+              closest[i] = {volume.points[i], kNone};
+              continue;
+            }
+            SurfaceIndex::Closest hint{};
+            bool hinted = false;
+            if (const auto h = hint_of[i]; h != kNone) {
+              if (closest[h].face != kNone)
+                hint = closest[h], hinted = true;
+              else if (h < object_mesh.vertices.size() && around.offset[h + 1] > around.offset[h])
+                hint = {volume.points[h], around.face[around.offset[h]]}, hinted = true;
+            }
+            closest[i] = hinted ? object.closest(volume.points[i], hint) : object.closest(volume.points[i]);
+            field.point[i] = core::norm(closest[i].point - volume.points[i]);
+          }
+        });
   }
   if (cancelled) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
   progress.update("distances", 0.3);
@@ -174,11 +177,12 @@ core::Result<DistanceField> distance_to_object(const TetVolume& volume, const Ed
         for (int i = 0; i < k; ++i)
           for (auto j = around.offset[ring[i]]; j < around.offset[ring[i] + 1]; ++j) {
             const auto& t = object_mesh.triangles[around.face[j]];
-            best = std::min(best, squared_distance(mid, object_mesh.vertices[t[0]], object_mesh.vertices[t[1]],
-                                                   object_mesh.vertices[t[2]]));
+            best = std::min(best, squared_distance(mid, object_mesh.vertices[t[0]],
+                                                   object_mesh.vertices[t[1]], object_mesh.vertices[t[2]]));
           }
       }
-      field.edge_midpoint[e] = std::isfinite(best) ? std::sqrt(best) : core::norm(object.closest(mid).point - mid);
+      field.edge_midpoint[e] =
+          std::isfinite(best) ? std::sqrt(best) : core::norm(object.closest(mid).point - mid);
     }
   });
   if (cancelled) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
@@ -193,8 +197,8 @@ std::vector<std::uint8_t> hull_point_sides(const TetVolume& volume) {
   return side;
 }
 
-core::Result<EscapePaths> escape_paths(const TetVolume& volume, const EdgeGraph& graph, const DistanceField& distance,
-                                       const EscapePathParams& params) {
+core::Result<EscapePaths> escape_paths(const TetVolume& volume, const EdgeGraph& graph,
+                                       const DistanceField& distance, const EscapePathParams& params) {
   MOLDCELL_ASSERT(volume.hull_side.size() == volume.hull_faces.size());
   EscapePaths out;
   out.hull_point_side = hull_point_sides(volume);
@@ -222,7 +226,8 @@ core::Result<EscapePaths> escape_paths(const TetVolume& volume, const EdgeGraph&
   for (auto i : hull_points) {
     if (out.hull_point_side[i] == 3) continue;
     double nearest = std::numeric_limits<double>::infinity();
-    for (auto j : interface_points) nearest = std::min(nearest, core::norm(volume.points[i] - volume.points[j]));
+    for (auto j : interface_points)
+      nearest = std::min(nearest, core::norm(volume.points[i] - volume.points[j]));
     if (nearest >= exclusion) sources.push_back(i);
   }
   if (sources.empty()) {
@@ -260,9 +265,10 @@ core::Result<EscapePaths> escape_paths(const TetVolume& volume, const EdgeGraph&
     out.point_side[i] = out.hull_point_side[w];
   }
   if (unreachable > 0)
-    return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("{} points of the mold volume cannot reach the hull (a sealed void cannot be cast)",
-                                  unreachable));
+    return core::fail(
+        core::ErrorCode::InvalidMesh,
+        fmt::format("{} points of the mold volume cannot reach the hull (a sealed void cannot be cast)",
+                    unreachable));
   filter_sides(graph, out.forest, params.side_filter_rounds, out.point_side);
   return out;
 }

@@ -33,7 +33,8 @@ core::Result<DistanceField> distance_to_object(const TetVolume& volume, const Ed
 struct EscapePaths {
   ShortestPathForest forest;
   std::vector<std::uint8_t> point_side;  ///< 1/2: side of ∂H the path ends on
-  std::vector<std::uint8_t> hull_point_side;  ///< per point: side of a hull point (0 elsewhere, 3 on the interface)
+  std::vector<std::uint8_t>
+      hull_point_side;  ///< per point: side of a hull point (0 elsewhere, 3 on the interface)
   std::size_t source_count = 0;
   double offset_radius_mm = 0;  ///< R of ∂F
 };
@@ -42,7 +43,7 @@ struct EscapePaths {
 std::vector<std::uint8_t> hull_point_sides(const TetVolume& volume);
 
 /// Edge weights and the forest. Errors: InvalidMesh when a part of the volume cannot reach ∂H.
-core::Result<EscapePaths> escape_paths(const TetVolume& volume, const EdgeGraph& graph, const DistanceField& distance,
-                                       const EscapePathParams& params);
+core::Result<EscapePaths> escape_paths(const TetVolume& volume, const EdgeGraph& graph,
+                                       const DistanceField& distance, const EscapePathParams& params);
 
 }  // namespace moldcell::planner

@@ -22,7 +22,8 @@ void initialize() {
 
 namespace {
 
-void mesh_arrays(const core::Mesh& mesh, std::vector<openvdb::Vec3s>& points, std::vector<openvdb::Vec3I>& triangles) {
+void mesh_arrays(const core::Mesh& mesh, std::vector<openvdb::Vec3s>& points,
+                 std::vector<openvdb::Vec3I>& triangles) {
   points.reserve(mesh.vertices.size());
   for (const auto& v : mesh.vertices)
     points.emplace_back(static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z));
@@ -32,7 +33,8 @@ void mesh_arrays(const core::Mesh& mesh, std::vector<openvdb::Vec3s>& points, st
 
 }  // namespace
 
-Grid::Ptr mesh_level_set(const core::Mesh& mesh, const openvdb::math::Transform::Ptr& xform, float exterior_band) {
+Grid::Ptr mesh_level_set(const core::Mesh& mesh, const openvdb::math::Transform::Ptr& xform,
+                         float exterior_band) {
   std::vector<openvdb::Vec3s> points;
   std::vector<openvdb::Vec3I> triangles;
   mesh_arrays(mesh, points, triangles);
@@ -61,7 +63,8 @@ Grid::Ptr thickened_surface(const std::vector<std::array<core::Vec3, 3>>& triang
   points.reserve(3 * triangles.size());
   for (const auto& t : triangles) {
     const auto base = static_cast<openvdb::Index32>(points.size());
-    for (const auto& p : t) points.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y), static_cast<float>(p.z));
+    for (const auto& p : t)
+      points.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y), static_cast<float>(p.z));
     faces.emplace_back(base, base + 1, base + 2);
   }
   const float band = static_cast<float>(radius_mm / h) + kHalfBand + 1.0f;
@@ -89,8 +92,9 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
   // Per block: nullptr and 0 = outside, nullptr and 1 = inside tile, else the leaf.
   std::vector<Leaf*> leaves(origins.size(), nullptr);
   std::vector<std::uint8_t> inside(origins.size(), 0);
-  // Octree descent in each block of 8³ (the block itself first): a cube whose centre value is further from zero than the field
-  // can change over it (lipschitz × half diagonal + band) is filled without evaluating its voxels.
+  // Octree descent in each block of 8³ (the block itself first): a cube whose centre value is further from
+  // zero than the field can change over it (lipschitz × half diagonal + band) is filled without evaluating
+  // its voxels.
   struct Walker {
     const Field& f;
     const openvdb::math::Transform& xform;
@@ -185,7 +189,8 @@ core::Mesh to_mesh(const Grid& grid, double adaptivity, double min_volume_mm3, s
   for (const auto& t : triangles) mesh.triangles.push_back({t[2], t[1], t[0]});
   for (const auto& q : quads) core::append_clockwise_quad(mesh, {q[0], q[1], q[2], q[3]});
   core::weld_exact(mesh);
-  std::erase_if(mesh.triangles, [](const core::Triangle& t) { return t[0] == t[1] || t[1] == t[2] || t[0] == t[2]; });
+  std::erase_if(mesh.triangles,
+                [](const core::Triangle& t) { return t[0] == t[1] || t[1] == t[2] || t[0] == t[2]; });
   core::compact_vertices(mesh);
   // Connected components over shared vertices; drop closed crumbs.
   const auto nv = mesh.vertices.size();
@@ -260,7 +265,8 @@ core::Result<std::size_t> untangle(core::Mesh& mesh, int rounds) {
         for (auto w : ring[v]) mean += mesh.vertices[w];
         mean = mean * (1.0 / static_cast<double>(ring[v].size()));
         const core::Vec3 q = mesh.vertices[v] + (mean - mesh.vertices[v]) * 0.5;
-        moved[v] = {std::round(q.x * 8192.0) / 8192.0, std::round(q.y * 8192.0) / 8192.0, std::round(q.z * 8192.0) / 8192.0};
+        moved[v] = {std::round(q.x * 8192.0) / 8192.0, std::round(q.y * 8192.0) / 8192.0,
+                    std::round(q.z * 8192.0) / 8192.0};
       }
       mesh.vertices.swap(moved);
     }

@@ -40,7 +40,8 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
 
 /// The triangle surface of the zero level set, counter-clockwise seen from outside, with closed
 /// components of less than `min_volume_mm3` dropped (their count in `dropped`).
-core::Mesh to_mesh(const Grid& grid, double adaptivity, double min_volume_mm3, std::size_t* dropped = nullptr);
+core::Mesh to_mesh(const Grid& grid, double adaptivity, double min_volume_mm3,
+                   std::size_t* dropped = nullptr);
 
 /// Moves the vertices of self-intersecting faces (and their neighbours) towards the mean of their
 /// neighbours until no face pair intersects or `rounds` rounds are spent; returns the pairs left.
@@ -63,7 +64,11 @@ class Probe {
   const Grid& grid_;
 };
 
-inline openvdb::Vec3d to_vdb(const core::Vec3& p) { return {p.x, p.y, p.z}; }
-inline core::Vec3 from_vdb(const openvdb::Vec3d& p) { return {p.x(), p.y(), p.z()}; }
+inline openvdb::Vec3d to_vdb(const core::Vec3& p) {
+  return {p.x, p.y, p.z};
+}
+inline core::Vec3 from_vdb(const openvdb::Vec3d& p) {
+  return {p.x(), p.y(), p.z()};
+}
 
 }  // namespace moldcell::planner::vdb

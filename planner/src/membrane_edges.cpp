@@ -19,8 +19,8 @@ using core::Vec3;
 
 struct LoopPoint {
   Vec3 p;
-  double clearance;         ///< distance to M: the open ball of this radius misses M
-  std::uint32_t vertex;     ///< volume point id, kNone for boundary-path samples
+  double clearance;      ///< distance to M: the open ball of this radius misses M
+  std::uint32_t vertex;  ///< volume point id, kNone for boundary-path samples
 };
 
 struct Scratch {
@@ -51,10 +51,16 @@ std::vector<std::uint32_t> forest_depth(const ShortestPathForest& forest) {
 class LoopTester {
  public:
   LoopTester(const TetVolume& volume, const DistanceField& distance, const EscapePaths& paths,
-             const std::vector<std::uint32_t>& depth, const core::Mesh& object_mesh, const SurfaceIndex& object,
-             const HullQuery& hull, const MembraneEdgeParams& params)
-      : volume_(volume), distance_(distance), paths_(paths), depth_(depth), object_mesh_(object_mesh),
-        object_(object), hull_(hull), params_(params) {}
+             const std::vector<std::uint32_t>& depth, const core::Mesh& object_mesh,
+             const SurfaceIndex& object, const HullQuery& hull, const MembraneEdgeParams& params)
+      : volume_(volume),
+        distance_(distance),
+        paths_(paths),
+        depth_(depth),
+        object_mesh_(object_mesh),
+        object_(object),
+        hull_(hull),
+        params_(params) {}
 
   /// Whether the spanning surface of the loop through (u, v) crosses M.
   bool crosses(std::uint32_t u, std::uint32_t v, Scratch& s) const {
@@ -79,7 +85,8 @@ class LoopTester {
     ++s.stats.loops_tested;
     for (const auto* side : {&s.a, &s.b})
       for (const auto& lp : *side)
-        if (lp.vertex != kNone && volume_.point_kind[lp.vertex] == static_cast<std::uint8_t>(PointKind::Object))
+        if (lp.vertex != kNone &&
+            volume_.point_kind[lp.vertex] == static_cast<std::uint8_t>(PointKind::Object))
           s.on_object.push_back(lp.vertex);
     return stitch_crosses(s);
   }
@@ -114,9 +121,12 @@ class LoopTester {
     const auto na = s.a.size(), nb = s.b.size();
     while (i + 1 < na || j + 1 < nb) {
       bool advance_a;
-      if (i + 1 >= na) advance_a = false;
-      else if (j + 1 >= nb) advance_a = true;
-      else advance_a = core::norm(s.a[i + 1].p - s.b[j].p) <= core::norm(s.a[i].p - s.b[j + 1].p);
+      if (i + 1 >= na)
+        advance_a = false;
+      else if (j + 1 >= nb)
+        advance_a = true;
+      else
+        advance_a = core::norm(s.a[i + 1].p - s.b[j].p) <= core::norm(s.a[i].p - s.b[j + 1].p);
       const LoopPoint& p0 = s.a[i];
       const LoopPoint& p1 = advance_a ? s.a[i + 1] : s.b[j + 1];
       const LoopPoint& p2 = s.b[j];
@@ -214,7 +224,8 @@ core::Result<MembraneEdges> membrane_edges(const TetVolume& volume, const EdgeGr
   return out;
 }
 
-EdgeCuts tet_edge_cuts(const std::vector<std::array<std::uint32_t, 6>>& tet_edges, const std::vector<EdgeCut>& cut) {
+EdgeCuts tet_edge_cuts(const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
+                       const std::vector<EdgeCut>& cut) {
   EdgeCuts cuts;
   cuts.tet_edge_mask.assign(tet_edges.size(), 0);
   cuts.tet_edge_kind.assign(tet_edges.size(), 0);

@@ -22,9 +22,9 @@ enum class EdgeCut : std::uint8_t { None = 0, Parting = 1, Additional = 2, Topol
 struct MembraneEdgeStats {
   std::size_t parting = 0;
   std::size_t additional = 0;
-  std::size_t loops_tested = 0;       ///< same-side edges whose loop was built
-  std::size_t triangles_built = 0;    ///< spanning-surface triangles over all loops
-  std::size_t triangles_exact = 0;    ///< of those, tested exactly against M (the rest: ball rejection)
+  std::size_t loops_tested = 0;     ///< same-side edges whose loop was built
+  std::size_t triangles_built = 0;  ///< spanning-surface triangles over all loops
+  std::size_t triangles_exact = 0;  ///< of those, tested exactly against M (the rest: ball rejection)
 };
 
 struct MembraneEdges {
@@ -50,6 +50,7 @@ core::Result<MembraneEdges> membrane_edges(const TetVolume& volume, const EdgeGr
                                            core::Progress& progress);
 
 /// Per-tet masks for the membrane stage from per-edge flags (Topological cuts count as additional).
-EdgeCuts tet_edge_cuts(const std::vector<std::array<std::uint32_t, 6>>& tet_edges, const std::vector<EdgeCut>& cut);
+EdgeCuts tet_edge_cuts(const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
+                       const std::vector<EdgeCut>& cut);
 
 }  // namespace moldcell::planner

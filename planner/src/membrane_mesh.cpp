@@ -101,14 +101,16 @@ bool triangulate_polygon(MarchingCase& mc, const std::vector<int>& poly, std::ui
       if (faces_of_local(poly[k]) & faces_of_local(poly[(k + j) % n])) valid = false;
     if (!valid) continue;
     double q = 1e300;
-    for (int j = 1; j < n - 1; ++j) q = std::min(q, triangle_quality(poly[k], poly[(k + j) % n], poly[(k + j + 1) % n]));
+    for (int j = 1; j < n - 1; ++j)
+      q = std::min(q, triangle_quality(poly[k], poly[(k + j) % n], poly[(k + j + 1) % n]));
     if (q > best_quality + 1e-12) {
       best_quality = q;
       best = k;
     }
   }
   if (best < 0 || best_quality <= 1e-9) return false;
-  for (int j = 1; j < n - 1; ++j) add_triangle(mc, poly[best], poly[(best + j) % n], poly[(best + j + 1) % n], kind);
+  for (int j = 1; j < n - 1; ++j)
+    add_triangle(mc, poly[best], poly[(best + j) % n], poly[(best + j + 1) % n], kind);
   return true;
 }
 
@@ -216,15 +218,25 @@ FaceKey face_key(std::uint32_t a, std::uint32_t b, std::uint32_t c) {
   return {(std::uint64_t(a) << 32) | b, c};
 }
 
-bool is_empty(std::uint64_t k) { return k == 0; }
-bool is_empty(const FaceKey& k) { return k.ab == 0; }
-std::uint64_t hash_of(std::uint64_t k) { return mix(k); }
-std::uint64_t hash_of(const FaceKey& k) { return mix(k.ab ^ mix(k.c)); }
+bool is_empty(std::uint64_t k) {
+  return k == 0;
+}
+bool is_empty(const FaceKey& k) {
+  return k.ab == 0;
+}
+std::uint64_t hash_of(std::uint64_t k) {
+  return mix(k);
+}
+std::uint64_t hash_of(const FaceKey& k) {
+  return mix(k.ab ^ mix(k.c));
+}
 
 template <class Key>
 class OpenMap {
  public:
-  explicit OpenMap(std::size_t expected = 16) { reset(std::bit_ceil(std::max<std::size_t>(16, 2 * expected))); }
+  explicit OpenMap(std::size_t expected = 16) {
+    reset(std::bit_ceil(std::max<std::size_t>(16, 2 * expected)));
+  }
 
   /// The value stored for `key`, inserting `value` if absent; second is true when inserted.
   std::pair<std::uint32_t, bool> insert(const Key& key, std::uint32_t value) {
@@ -290,16 +302,20 @@ core::Result<MembraneSurface> extract_membranes(const TetVolume& volume, const E
   // Edges and faces on M and ∂H, for the constraints of the vertices placed on them.
   OpenMap<std::uint64_t> boundary_edges(3 * (volume.object_faces.size() + volume.hull_faces.size()));
   OpenMap<FaceKey> boundary_faces(volume.object_faces.size() + volume.hull_faces.size());
-  auto add_boundary = [&](const std::vector<std::array<std::uint32_t, 3>>& faces, MembranePoint kind) -> bool {
+  auto add_boundary = [&](const std::vector<std::array<std::uint32_t, 3>>& faces,
+                          MembranePoint kind) -> bool {
     for (const auto& f : faces) {
-      if (f[0] >= np || f[1] >= np || f[2] >= np || f[0] == f[1] || f[1] == f[2] || f[0] == f[2]) return false;
+      if (f[0] >= np || f[1] >= np || f[2] >= np || f[0] == f[1] || f[1] == f[2] || f[0] == f[2])
+        return false;
       boundary_faces.insert(face_key(f[0], f[1], f[2]), std::uint32_t(kind));
       for (int i = 0; i < 3; ++i) boundary_edges.insert(edge_key(f[i], f[(i + 1) % 3]), std::uint32_t(kind));
     }
     return true;
   };
-  if (!add_boundary(volume.object_faces, MembranePoint::Object) || !add_boundary(volume.hull_faces, MembranePoint::Hull))
-    return core::fail(ErrorCode::InvalidArgument, "membranes: a boundary face has a bad or repeated corner index");
+  if (!add_boundary(volume.object_faces, MembranePoint::Object) ||
+      !add_boundary(volume.hull_faces, MembranePoint::Hull))
+    return core::fail(ErrorCode::InvalidArgument,
+                      "membranes: a boundary face has a bad or repeated corner index");
 
   // Sizes: exact for faces, upper bounds for points; shared midpoints and centres are expected
   // in about 4 (edges) and 2 (faces) tets each, the maps grow if that is too few.
@@ -339,7 +355,9 @@ core::Result<MembraneSurface> extract_membranes(const TetVolume& volume, const E
     const auto& mc = marching_case(mask, cuts.tet_edge_kind.empty() ? 0 : cuts.tet_edge_kind[t]);
     const auto& tet = volume.tets[t];
     for (auto i : tet)
-      if (i >= np) return core::fail(ErrorCode::InvalidArgument, fmt::format("membranes: tet {} has the out-of-range index {}", t, i));
+      if (i >= np)
+        return core::fail(ErrorCode::InvalidArgument,
+                          fmt::format("membranes: tet {} has the out-of-range index {}", t, i));
     const auto& p = volume.points;
     std::array<std::uint32_t, kLocalVertexCount> global{};
     for (unsigned bits = mc.used_vertices; bits; bits &= bits - 1) {

@@ -29,8 +29,9 @@ void for_range(std::size_t n, bool parallel, const std::function<void(std::size_
                     [&](const tbb::blocked_range<std::size_t>& r) { body(r.begin(), r.end()); });
 }
 
-MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>& faces, std::size_t point_count,
-                                const std::vector<std::uint8_t>& face_kind, bool parallel) {
+MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>& faces,
+                                std::size_t point_count, const std::vector<std::uint8_t>& face_kind,
+                                bool parallel) {
   const std::size_t nf = faces.size();
   MembraneTopology topo;
   // Vertex → face incidence (CSR), faces in increasing order per vertex.

@@ -39,8 +39,9 @@ struct MembraneTopology {
   }
 };
 
-MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>& faces, std::size_t point_count,
-                                const std::vector<std::uint8_t>& face_kind, bool parallel);
+MembraneTopology build_topology(const std::vector<std::array<std::uint32_t, 3>>& faces,
+                                std::size_t point_count, const std::vector<std::uint8_t>& face_kind,
+                                bool parallel);
 
 /// Labels the patches (components of face_neighbour) in order of their first face and, when
 /// `orient` is set, flips faces (and updates face_neighbour) so that neighbours in a patch

@@ -7,7 +7,6 @@
 #include <moldcell/planner/mold_checks.hpp>
 
 #include <algorithm>
-#include <unordered_map>
 #include <atomic>
 #include <bit>
 #include <chrono>
@@ -18,6 +17,7 @@
 #include <memory>
 #include <numeric>
 #include <optional>
+#include <unordered_map>
 
 #include <CGAL/AABB_traits.h>
 #include <CGAL/AABB_tree.h>
@@ -1081,7 +1081,8 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
     }
     auto in_slit_ball = [&](const Vec3& p) {
       if (ball_cells.empty()) return false;
-      const std::int64_t cx = std::int64_t(std::floor(p.x / ball_cell)), cy = std::int64_t(std::floor(p.y / ball_cell)),
+      const std::int64_t cx = std::int64_t(std::floor(p.x / ball_cell)),
+                         cy = std::int64_t(std::floor(p.y / ball_cell)),
                          cz = std::int64_t(std::floor(p.z / ball_cell));
       for (int dx = -1; dx <= 1; ++dx)
         for (int dy = -1; dy <= 1; ++dy)

@@ -40,8 +40,8 @@ double channel_volume(const Channel& c) {
 
 core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& layout, const PlanParams& params,
                                    const core::CastingMaterialProfile& silicone,
-                                   const core::CastingMaterialProfile& resin, const core::PrinterProfile& printer,
-                                   core::Progress& progress) {
+                                   const core::CastingMaterialProfile& resin,
+                                   const core::PrinterProfile& printer, core::Progress& progress) {
   MoldDesign d;
   d.silicone_material = silicone;
   d.resin_material = resin;
@@ -82,8 +82,8 @@ core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& lay
 }
 
 std::vector<std::string> mold_file_names() {
-  return {"shell_1.stl", "shell_2.stl", "metamold_1.stl", "metamold_2.stl", "silicone_1.stl", "silicone_2.stl",
-          "assembly.ply"};
+  return {"shell_1.stl",    "shell_2.stl",    "metamold_1.stl", "metamold_2.stl",
+          "silicone_1.stl", "silicone_2.stl", "assembly.ply"};
 }
 
 namespace {
@@ -125,13 +125,15 @@ core::Result<void> write_mold_files(const std::filesystem::path& dir, const Mold
     std::array<std::uint8_t, 3> colour;
     double shift;
   };
-  const std::array<Shown, 6> shown{Shown{&s.shell[0], kShellColour, 0},        Shown{&s.shell[1], kShellColour, 0},
-                                   Shown{&s.silicone[0], kSiliconeColour[0], 0}, Shown{&s.silicone[1], kSiliconeColour[1], 0},
-                                   Shown{&s.metamold[0], kMetamoldColour, step}, Shown{&s.metamold[1], kMetamoldColour, 2 * step}};
+  const std::array<Shown, 6> shown{
+      Shown{&s.shell[0], kShellColour, 0},          Shown{&s.shell[1], kShellColour, 0},
+      Shown{&s.silicone[0], kSiliconeColour[0], 0}, Shown{&s.silicone[1], kSiliconeColour[1], 0},
+      Shown{&s.metamold[0], kMetamoldColour, step}, Shown{&s.metamold[1], kMetamoldColour, 2 * step}};
   std::size_t nv = 0, nf = 0;
   for (const auto& e : shown) nv += e.part->mesh.vertices.size(), nf += e.part->mesh.triangles.size();
   std::string out = fmt::format(
-      "ply\nformat binary_little_endian 1.0\ncomment moldcell mold assembly: shells (sand) and silicone pieces "
+      "ply\nformat binary_little_endian 1.0\ncomment moldcell mold assembly: shells (sand) and silicone "
+      "pieces "
       "(blue) in place; metamolds (red) beside them along +x\nelement vertex {}\nproperty float x\n"
       "property float y\nproperty float z\nelement face {}\nproperty list uchar int vertex_indices\n"
       "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
@@ -158,7 +160,9 @@ core::Result<void> write_mold_files(const std::filesystem::path& dir, const Mold
 nlohmann::json mold_report(const MoldDesign& d) {
   using nlohmann::json;
   auto vec = [](const core::Vec3& v) { return json::array({v.x, v.y, v.z}); };
-  auto box = [&](const core::BBox& b) { return json{{"min", vec(b.min)}, {"max", vec(b.max)}, {"size", vec(b.size())}}; };
+  auto box = [&](const core::BBox& b) {
+    return json{{"min", vec(b.min)}, {"max", vec(b.max)}, {"size", vec(b.size())}};
+  };
   const auto& s = d.solids;
   const auto names = mold_file_names();
   json parts = json::array();
@@ -206,9 +210,11 @@ nlohmann::json mold_report(const MoldDesign& d) {
       if (c.container < 0 && c.through[k] == 0) continue;
       if (c.container >= 0 && c.container != k) continue;
       json j = channel_json(c);
-      j["role"] = c.container < 0 ? (c.kind == ChannelKind::ResinSprue ? "resin sprue (air pipe of the metamold)"
-                                                                       : "resin vent (air pipe of the metamold)")
-                                  : (c.kind == ChannelKind::SiliconeFunnel ? "silicone pour funnel" : "silicone air vent");
+      j["role"] =
+          c.container < 0
+              ? (c.kind == ChannelKind::ResinSprue ? "resin sprue (air pipe of the metamold)"
+                                                   : "resin vent (air pipe of the metamold)")
+              : (c.kind == ChannelKind::SiliconeFunnel ? "silicone pour funnel" : "silicone air vent");
       if (c.container < 0) genus += c.through[k];
       list.push_back(j);
     }
@@ -230,12 +236,9 @@ nlohmann::json mold_report(const MoldDesign& d) {
       traps.push_back({{"position_mm", vec(t.position)},
                        {"relevance_mm2", t.relevance_mm2},
                        {"vent", t.channel < 0 ? json(nullptr) : json(t.channel)}});
-    return json{{"direction", vec(p.direction)},
-                {"tilt_deg", p.tilt_deg},
-                {"tilt_axis", vec(p.tilt_axis)},
-                {"score_mm2", p.score_mm2},
-                {"pour_point_mm", vec(p.pour_point)},
-                {"trapped_air", traps}};
+    return json{{"direction", vec(p.direction)},      {"tilt_deg", p.tilt_deg},
+                {"tilt_axis", vec(p.tilt_axis)},      {"score_mm2", p.score_mm2},
+                {"pour_point_mm", vec(p.pour_point)}, {"trapped_air", traps}};
   };
   json times = json::object();
   double total = 0;
@@ -272,11 +275,12 @@ nlohmann::json mold_report(const MoldDesign& d) {
                      {"resin_material", d.resin_material.name},
                      {"model_volume_ml", d.model_volume_ml},
                      {"silicone_total_ml", d.silicone[0].volume_ml + d.silicone[1].volume_ml},
-                     {"resin", {{"volume_ml", d.resin.volume_ml},
-                                {"mass_g", d.resin.mass_g},
-                                {"part_a_g", d.resin.part_a_g},
-                                {"part_b_g", d.resin.part_b_g},
-                                {"mix_g", d.resin.mix_g}}}};
+                     {"resin",
+                      {{"volume_ml", d.resin.volume_ml},
+                       {"mass_g", d.resin.mass_g},
+                       {"part_a_g", d.resin.part_a_g},
+                       {"part_b_g", d.resin.part_b_g},
+                       {"mix_g", d.resin.mix_g}}}};
   j["checks"] = to_json(d.checks);
   j["removability"] = to_json(d.removability);
   j["warnings"] = s.warnings;

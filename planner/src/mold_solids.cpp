@@ -53,10 +53,14 @@ void describe(MoldSolidParams& p, core::FieldVisitor& v) {
 
 std::string_view to_string(ChannelKind kind) {
   switch (kind) {
-    case ChannelKind::ResinSprue: return "resin_sprue";
-    case ChannelKind::ResinVent: return "resin_vent";
-    case ChannelKind::SiliconeFunnel: return "silicone_funnel";
-    case ChannelKind::SiliconeVent: return "silicone_vent";
+    case ChannelKind::ResinSprue:
+      return "resin_sprue";
+    case ChannelKind::ResinVent:
+      return "resin_vent";
+    case ChannelKind::SiliconeFunnel:
+      return "silicone_funnel";
+    case ChannelKind::SiliconeVent:
+      return "silicone_vent";
   }
   return "?";
 }
@@ -85,7 +89,8 @@ struct Frame {
 
 // 2D convex hull (Andrew's monotone chain), counter-clockwise.
 std::vector<core::Vec2> convex_hull_2d(std::vector<core::Vec2> p) {
-  std::sort(p.begin(), p.end(), [](const auto& u, const auto& v) { return u.x < v.x || (u.x == v.x && u.y < v.y); });
+  std::sort(p.begin(), p.end(),
+            [](const auto& u, const auto& v) { return u.x < v.x || (u.x == v.x && u.y < v.y); });
   if (p.size() < 3) return p;
   std::vector<core::Vec2> h(2 * p.size());
   std::size_t k = 0;
@@ -139,11 +144,12 @@ class Noise {
     const double u = fade(x), v = fade(y), w = fade(z);
     const int A = perm_[X] + Y, AA = perm_[A] + Z, AB = perm_[A + 1] + Z;
     const int B = perm_[X + 1] + Y, BA = perm_[B] + Z, BB = perm_[B + 1] + Z;
-    return lerp(w,
-                lerp(v, lerp(u, grad(perm_[AA], x, y, z), grad(perm_[BA], x - 1, y, z)),
-                     lerp(u, grad(perm_[AB], x, y - 1, z), grad(perm_[BB], x - 1, y - 1, z))),
-                lerp(v, lerp(u, grad(perm_[AA + 1], x, y, z - 1), grad(perm_[BA + 1], x - 1, y, z - 1)),
-                     lerp(u, grad(perm_[AB + 1], x, y - 1, z - 1), grad(perm_[BB + 1], x - 1, y - 1, z - 1))));
+    return lerp(
+        w,
+        lerp(v, lerp(u, grad(perm_[AA], x, y, z), grad(perm_[BA], x - 1, y, z)),
+             lerp(u, grad(perm_[AB], x, y - 1, z), grad(perm_[BB], x - 1, y - 1, z))),
+        lerp(v, lerp(u, grad(perm_[AA + 1], x, y, z - 1), grad(perm_[BA + 1], x - 1, y, z - 1)),
+             lerp(u, grad(perm_[AB + 1], x, y - 1, z - 1), grad(perm_[BB + 1], x - 1, y - 1, z - 1))));
   }
 
  private:
@@ -217,7 +223,8 @@ struct Dense {
     for (int c = 0; c < 8; ++c) {
       const int di = c & 1, dj = (c >> 1) & 1, dk = (c >> 2) & 1;
       const double w = (di ? f[0] : 1 - f[0]) * (dj ? f[1] : 1 - f[1]) * (dk ? f[2] : 1 - f[2]);
-      r += w * v[at(std::min(i0[0] + di, n[0] - 1), std::min(i0[1] + dj, n[1] - 1), std::min(i0[2] + dk, n[2] - 1))];
+      r += w * v[at(std::min(i0[0] + di, n[0] - 1), std::min(i0[1] + dj, n[1] - 1),
+                    std::min(i0[2] + dk, n[2] - 1))];
     }
     return static_cast<float>(r);
   }
@@ -365,7 +372,8 @@ class SplitSurface {
     nu_ = static_cast<int>((hi[0] - lo[0] + 2 * margin_mm) / h_) + 2;
     nv_ = static_cast<int>((hi[1] - lo[1] + 2 * margin_mm) / h_) + 2;
     const std::size_t n = static_cast<std::size_t>(nu_) * nv_;
-    std::vector<float> top(n, -std::numeric_limits<float>::infinity()), bottom(n, std::numeric_limits<float>::infinity());
+    std::vector<float> top(n, -std::numeric_limits<float>::infinity()),
+        bottom(n, std::numeric_limits<float>::infinity());
     for (const auto& t : hull.triangles) {
       Vec3d p[3];
       double uv[3][2];
@@ -374,7 +382,8 @@ class SplitSurface {
         uv[k][0] = (p[k].dot(f_.a) - u0_) / h_;
         uv[k][1] = (p[k].dot(f_.b) - v0_) / h_;
       }
-      const double area = (uv[1][0] - uv[0][0]) * (uv[2][1] - uv[0][1]) - (uv[2][0] - uv[0][0]) * (uv[1][1] - uv[0][1]);
+      const double area =
+          (uv[1][0] - uv[0][0]) * (uv[2][1] - uv[0][1]) - (uv[2][0] - uv[0][0]) * (uv[1][1] - uv[0][1]);
       if (std::abs(area) < 1e-12) continue;
       const int i0 = std::max(0, static_cast<int>(std::floor(std::min({uv[0][0], uv[1][0], uv[2][0]}))));
       const int i1 = std::min(nu_ - 1, static_cast<int>(std::ceil(std::max({uv[0][0], uv[1][0], uv[2][0]}))));
@@ -383,8 +392,10 @@ class SplitSurface {
       for (int j = j0; j <= j1; ++j)
         for (int i = i0; i <= i1; ++i) {
           const double x = i, y = j;
-          const double w1 = ((x - uv[0][0]) * (uv[2][1] - uv[0][1]) - (uv[2][0] - uv[0][0]) * (y - uv[0][1])) / area;
-          const double w2 = ((uv[1][0] - uv[0][0]) * (y - uv[0][1]) - (x - uv[0][0]) * (uv[1][1] - uv[0][1])) / area;
+          const double w1 =
+              ((x - uv[0][0]) * (uv[2][1] - uv[0][1]) - (uv[2][0] - uv[0][0]) * (y - uv[0][1])) / area;
+          const double w2 =
+              ((uv[1][0] - uv[0][0]) * (y - uv[0][1]) - (x - uv[0][0]) * (uv[1][1] - uv[0][1])) / area;
           const double w0 = 1 - w1 - w2;
           if (w0 < -1e-9 || w1 < -1e-9 || w2 < -1e-9) continue;
           const double t_at = w0 * p[0].dot(f_.c) + w1 * p[1].dot(f_.c) + w2 * p[2].dot(f_.c);
@@ -431,18 +442,23 @@ class SplitSurface {
   }
 
   double height(double u, double v) const {
-    const double x = std::clamp((u - u0_) / h_, 0.0, nu_ - 1.000001), y = std::clamp((v - v0_) / h_, 0.0, nv_ - 1.000001);
+    const double x = std::clamp((u - u0_) / h_, 0.0, nu_ - 1.000001),
+                 y = std::clamp((v - v0_) / h_, 0.0, nv_ - 1.000001);
     const int i = static_cast<int>(x), j = static_cast<int>(y);
     const double fx = x - i, fy = y - j;
-    auto at = [&](int a, int b) { return height_[static_cast<std::size_t>(std::min(b, nv_ - 1)) * nu_ + std::min(a, nu_ - 1)]; };
-    return (1 - fy) * ((1 - fx) * at(i, j) + fx * at(i + 1, j)) + fy * ((1 - fx) * at(i, j + 1) + fx * at(i + 1, j + 1));
+    auto at = [&](int a, int b) {
+      return height_[static_cast<std::size_t>(std::min(b, nv_ - 1)) * nu_ + std::min(a, nu_ - 1)];
+    };
+    return (1 - fy) * ((1 - fx) * at(i, j) + fx * at(i + 1, j)) +
+           fy * ((1 - fx) * at(i, j + 1) + fx * at(i + 1, j + 1));
   }
   /// Signed distance-like value: > 0 above the split (the side of +lift axis).
   double operator()(const Vec3d& p) const {
     const double u = p.dot(f_.a), v = p.dot(f_.b);
     const double t = height(u, v);
     const double e = 0.5 * h_;
-    const double gu = (height(u + e, v) - height(u - e, v)) / (2 * e), gv = (height(u, v + e) - height(u, v - e)) / (2 * e);
+    const double gu = (height(u + e, v) - height(u - e, v)) / (2 * e),
+                 gv = (height(u, v + e) - height(u, v - e)) / (2 * e);
     return (p.dot(f_.c) - t) / std::sqrt(1 + gu * gu + gv * gv);
   }
   /// Cells on the footprint's boundary: (u, v) and the outward direction in the plane.
@@ -543,7 +559,8 @@ class SphereSet {
       box_.extend(vdb::from_vdb(c) - core::Vec3{r, r, r});
       box_.extend(vdb::from_vdb(c) + core::Vec3{r, r, r});
     }
-    for (std::size_t i = 0; i < balls_.size(); ++i) buckets_[key(balls_[i].first)].push_back(static_cast<std::uint32_t>(i));
+    for (std::size_t i = 0; i < balls_.size(); ++i)
+      buckets_[key(balls_[i].first)].push_back(static_cast<std::uint32_t>(i));
   }
   double operator()(const Vec3d& x, double far) const {
     double best = far;
@@ -562,12 +579,13 @@ class SphereSet {
 
  private:
   std::array<std::int64_t, 3> cell_of(const Vec3d& x) const {
-    return {static_cast<std::int64_t>(std::floor(x.x() / cell_)), static_cast<std::int64_t>(std::floor(x.y() / cell_)),
+    return {static_cast<std::int64_t>(std::floor(x.x() / cell_)),
+            static_cast<std::int64_t>(std::floor(x.y() / cell_)),
             static_cast<std::int64_t>(std::floor(x.z() / cell_))};
   }
   static std::uint64_t pack(std::int64_t a, std::int64_t b, std::int64_t c) {
-    return (static_cast<std::uint64_t>(a & 0x1fffff) << 42) | (static_cast<std::uint64_t>(b & 0x1fffff) << 21) |
-           static_cast<std::uint64_t>(c & 0x1fffff);
+    return (static_cast<std::uint64_t>(a & 0x1fffff) << 42) |
+           (static_cast<std::uint64_t>(b & 0x1fffff) << 21) | static_cast<std::uint64_t>(c & 0x1fffff);
   }
   std::uint64_t key(const Vec3d& x) const {
     const auto k = cell_of(x);
@@ -579,9 +597,15 @@ class SphereSet {
   std::unordered_map<std::uint64_t, std::vector<std::uint32_t>> buckets_;
 };
 
-Grid::Ptr intersect(const Grid& a, const Grid& b) { return openvdb::tools::csgIntersectionCopy(a, b); }
-Grid::Ptr subtract(const Grid& a, const Grid& b) { return openvdb::tools::csgDifferenceCopy(a, b); }
-Grid::Ptr unite(const Grid& a, const Grid& b) { return openvdb::tools::csgUnionCopy(a, b); }
+Grid::Ptr intersect(const Grid& a, const Grid& b) {
+  return openvdb::tools::csgIntersectionCopy(a, b);
+}
+Grid::Ptr subtract(const Grid& a, const Grid& b) {
+  return openvdb::tools::csgDifferenceCopy(a, b);
+}
+Grid::Ptr unite(const Grid& a, const Grid& b) {
+  return openvdb::tools::csgUnionCopy(a, b);
+}
 
 // The handles a silicone piece has that its cut layout does not (where the voxel fins and the
 // voxel partition miss each other by less than a voxel, a silicone bridge is left): a ball grown
@@ -680,7 +704,8 @@ Grid::Ptr handle_cuts(const Grid& piece, double radius_mm, HandleCuts& stats,
 }
 
 core::Mesh mesh_part(const Grid& g, const MoldSolidParams& params, double voxel, std::size_t* crumbs) {
-  return vdb::to_mesh(g, params.adaptivity, std::max(params.min_crumb_mm3, 0.5 * voxel * voxel * voxel), crumbs);
+  return vdb::to_mesh(g, params.adaptivity, std::max(params.min_crumb_mm3, 0.5 * voxel * voxel * voxel),
+                      crumbs);
 }
 
 // Rotation rows that take `down` (unit, model frame) to −Z.
@@ -704,8 +729,10 @@ double placement_cost(const core::Mesh& m, const core::Vec3& down) {
     if (area == 0) continue;
     const double c = core::dot(n2, down) / (2 * area);
     const double h = -core::dot(m.vertices[t[0]], down) - lowest;
-    if (c > 0.99 && h < 0.5) base += area;
-    else if (c > std::cos(std::numbers::pi / 4)) overhang += area;
+    if (c > 0.99 && h < 0.5)
+      base += area;
+    else if (c > std::cos(std::numbers::pi / 4))
+      overhang += area;
   }
   return overhang - 2 * base;
 }
@@ -730,14 +757,17 @@ void place_part(MoldPart& part, const core::Vec3& down, const core::PrinterProfi
   part.print_bbox = {};
   for (const auto& p : part.mesh.vertices) part.print_bbox.extend(part.print.apply(p));
   const core::Vec3 s = part.print_bbox.size();
-  part.fits = s.x <= printer.bed_x_mm + 1e-6 && s.y <= printer.bed_y_mm + 1e-6 && s.z <= printer.max_z_mm + 1e-6;
+  part.fits =
+      s.x <= printer.bed_x_mm + 1e-6 && s.y <= printer.bed_y_mm + 1e-6 && s.z <= printer.max_z_mm + 1e-6;
   if (!part.fits) {
-    const double scale = std::min({printer.bed_x_mm / std::max(s.x, s.y), printer.bed_y_mm / std::min(s.x, s.y),
-                                   printer.max_z_mm / s.z, 1.0});
+    const double scale = std::min({printer.bed_x_mm / std::max(s.x, s.y),
+                                   printer.bed_y_mm / std::min(s.x, s.y), printer.max_z_mm / s.z, 1.0});
     part.fit_note = fmt::format(
-        "{} is {:.0f} × {:.0f} × {:.0f} mm and does not fit the {:.0f} × {:.0f} × {:.0f} mm build volume of {}: "
+        "{} is {:.0f} × {:.0f} × {:.0f} mm and does not fit the {:.0f} × {:.0f} × {:.0f} mm build volume of "
+        "{}: "
         "scale the model to at most {:.0f}% or give a larger printer (--printer), or split the part",
-        part.name, s.x, s.y, s.z, printer.bed_x_mm, printer.bed_y_mm, printer.max_z_mm, printer.name, 100 * scale);
+        part.name, s.x, s.y, s.z, printer.bed_x_mm, printer.bed_y_mm, printer.max_z_mm, printer.name,
+        100 * scale);
   }
 }
 
@@ -768,11 +798,12 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
   const TetVolume& vol = layout.volume.volume;
   if (vol.hull_faces.empty() || vol.hull_side.size() != vol.hull_faces.size() ||
       layout.labels.point_side.size() != vol.points.size())
-    return core::fail(core::ErrorCode::InvalidArgument,
-                      fmt::format("the cut layout has no partitioned hull ({} hull faces, {} sides, {} point sides for {} "
-                                  "points)",
-                                  vol.hull_faces.size(), vol.hull_side.size(), layout.labels.point_side.size(),
-                                  vol.points.size()));
+    return core::fail(
+        core::ErrorCode::InvalidArgument,
+        fmt::format("the cut layout has no partitioned hull ({} hull faces, {} sides, {} point sides for {} "
+                    "points)",
+                    vol.hull_faces.size(), vol.hull_side.size(), layout.labels.point_side.size(),
+                    vol.points.size()));
   try {
     const core::Mesh hull = hull_surface_mesh(vol);
     const core::BBox hull_box = core::bounding_box(hull);
@@ -790,9 +821,10 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     double voxel = params.voxel_mm;
     const double needed = std::cbrt(outer.x * outer.y * outer.z / params.max_voxels);
     if (needed > voxel) {
-      out.warnings.push_back(fmt::format("the mold is large for {:.3g} mm voxels: built at {:.3g} mm "
-                                         "(solids.max_voxels)",
-                                         voxel, needed));
+      out.warnings.push_back(
+          fmt::format("the mold is large for {:.3g} mm voxels: built at {:.3g} mm "
+                      "(solids.max_voxels)",
+                      voxel, needed));
       voxel = needed;
     }
     out.voxel_mm = voxel;
@@ -820,7 +852,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     for (std::size_t f = 0; f < vol.hull_faces.size(); ++f) {
       const auto& t = vol.hull_faces[f];
       const core::Vec3 c = (vol.points[t[0]] + vol.points[t[1]] + vol.points[t[2]]) * (1.0 / 3);
-      const double a = 0.5 * core::norm(core::cross(vol.points[t[1]] - vol.points[t[0]], vol.points[t[2]] - vol.points[t[0]]));
+      const double a = 0.5 * core::norm(core::cross(vol.points[t[1]] - vol.points[t[0]],
+                                                    vol.points[t[2]] - vol.points[t[0]]));
       const int ones = (point_side[t[0]] == 1) + (point_side[t[1]] == 1) + (point_side[t[2]] == 1);
       hull_area += a;
       if ((ones >= 2) != (split(vdb::to_vdb(c)) >= 0)) relabelled += a;
@@ -831,8 +864,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     core::BBox field_box = hull_box;
     field_box.min = field_box.min - core::Vec3{wall, wall, wall} * 2.0;
     field_box.max = field_box.max + core::Vec3{wall, wall, wall} * 2.0;
-    const double side_cells = std::clamp(std::pow(hull_box.diagonal() / std::max(layout.target_edge_mm, 1e-3) * 2, 3.0),
-                                         1e5, 1.2e7);
+    const double side_cells = std::clamp(
+        std::pow(hull_box.diagonal() / std::max(layout.target_edge_mm, 1e-3) * 2, 3.0), 1e5, 1.2e7);
     const Dense sides = side_field(vol, point_side, field_box, side_cells);
     const Noise noise(params.noise_seed);
     const double amplitude = params.noise_amplitude_mm, wavelength = params.noise_wavelength_mm;
@@ -969,9 +1002,10 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     core::Mesh coarse[2];
     for (int k = 0; k < 2; ++k) coarse[k] = vdb::to_mesh(*piece[k], 0.6, 8 * voxel * voxel * voxel);
     if (coarse[0].empty() || coarse[1].empty())
-      return core::fail(core::ErrorCode::Internal,
-                        fmt::format("silicone piece {} is empty: the parting surface leaves all silicone to one side",
-                                    coarse[0].empty() ? 1 : 2));
+      return core::fail(
+          core::ErrorCode::Internal,
+          fmt::format("silicone piece {} is empty: the parting surface leaves all silicone to one side",
+                      coarse[0].empty() ? 1 : 2));
     auto directions = choose_pour_directions(coarse[0], coarse[1], layout.analysis_surface, pour, progress);
     if (!directions) return tl::unexpected(directions.error());
     auto to_plan = [&](const PourScore& s) {
@@ -1023,9 +1057,10 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       section.v.resize(static_cast<std::size_t>(section.n[0]) * section.n[1] * 2);
       tbb::parallel_for(0, section.n[1], [&](int j) {
         for (int i = 0; i < section.n[0]; ++i)
-          section.v[section.at(i, j, 0)] = section.v[section.at(i, j, 1)] = static_cast<float>(
-              convex_polygon_sdf(silhouette, {section.origin.x() + i * section.h, section.origin.y() + j * section.h}) -
-              wall);
+          section.v[section.at(i, j, 0)] = section.v[section.at(i, j, 1)] =
+              static_cast<float>(convex_polygon_sdf(silhouette, {section.origin.x() + i * section.h,
+                                                                 section.origin.y() + j * section.h}) -
+                                 wall);
       });
     }
     auto prism = [&](const Vec3d& x) {
@@ -1035,7 +1070,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     core::BBox prism_box;
     for (const auto& p2 : silhouette)
       for (double t : {slab_mid - slab_half, slab_mid + slab_half})
-        for (const auto& o : {core::Vec2{wall, wall}, core::Vec2{-wall, wall}, core::Vec2{wall, -wall}, core::Vec2{-wall, -wall}}) {
+        for (const auto& o : {core::Vec2{wall, wall}, core::Vec2{-wall, wall}, core::Vec2{wall, -wall},
+                              core::Vec2{-wall, -wall}}) {
           const Vec3d q = prism_frame.a * (p2.x + o.x) + prism_frame.b * (p2.y + o.y) + prism_frame.c * t;
           prism_box.extend(vdb::from_vdb(q));
         }
@@ -1045,13 +1081,14 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // out of the prism. Silicone: a funnel from the top of each piece's hull contact and a vent
     // from every trapped maximum of the piece whose way up does not cross M.
     const double smallest_side = std::min({model_box.size().x, model_box.size().y, model_box.size().z});
-    const double sprue_d = std::clamp(std::min(params.sprue_diameter_mm, smallest_side / 3), std::min(2.0, params.sprue_diameter_mm),
-                                      params.sprue_diameter_mm);
-    const double vent_d = std::clamp(std::min(params.vent_diameter_mm, smallest_side / 5), std::min(1.5, params.vent_diameter_mm),
-                                     params.vent_diameter_mm);
+    const double sprue_d = std::clamp(std::min(params.sprue_diameter_mm, smallest_side / 3),
+                                      std::min(2.0, params.sprue_diameter_mm), params.sprue_diameter_mm);
+    const double vent_d = std::clamp(std::min(params.vent_diameter_mm, smallest_side / 5),
+                                     std::min(1.5, params.vent_diameter_mm), params.vent_diameter_mm);
     if (sprue_d < params.sprue_diameter_mm || vent_d < params.vent_diameter_mm)
-      out.warnings.push_back(fmt::format("the model is small: sprue {:.1f} mm and vents {:.1f} mm instead of {:.1f} and {:.1f}",
-                                         sprue_d, vent_d, params.sprue_diameter_mm, params.vent_diameter_mm));
+      out.warnings.push_back(
+          fmt::format("the model is small: sprue {:.1f} mm and vents {:.1f} mm instead of {:.1f} and {:.1f}",
+                      sprue_d, vent_d, params.sprue_diameter_mm, params.vent_diameter_mm));
     auto onto_model = [&](const core::Vec3& p, double inset) {
       Vec3d q = vdb::to_vdb(p);
       for (int it = 0; it < 3; ++it) {
@@ -1088,7 +1125,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       bool near = false;
       for (const auto& ch : out.channels)
         if (core::norm(core::cross(trap.position - ch.start, up)) < 0.5 * (ch.diameter_mm + vent_d) + 2 &&
-            core::dot(trap.position - ch.start, up) > -2) near = true;
+            core::dot(trap.position - ch.start, up) > -2)
+          near = true;
       if (near) continue;
       trap.channel = add_resin(ChannelKind::ResinVent, trap.position, vent_d);
     }
@@ -1148,7 +1186,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         for (int ring = 0; ring <= 3 && !placed; ++ring)
           for (int j = 0; j < (ring == 0 ? 1 : 8) && !placed; ++j) {
             const double tilt = ring * 10.0 * std::numbers::pi / 180, az = j * std::numbers::pi / 4;
-            const Vec3d dir = ff.c * std::cos(tilt) + (ff.a * std::cos(az) + ff.b * std::sin(az)) * std::sin(tilt);
+            const Vec3d dir =
+                ff.c * std::cos(tilt) + (ff.a * std::cos(az) + ff.b * std::sin(az)) * std::sin(tilt);
             Vec3d e = s + dir * out_len;
             for (double t = 0; t < out_len; t += voxel) {
               const Vec3d x = s + dir * t;
@@ -1169,10 +1208,11 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
             placed = true;
           }
         if (!placed)
-          out.warnings.push_back(fmt::format(
-              "silicone piece {}: air trapped at ({:.1f}, {:.1f}, {:.1f}) cannot be vented without crossing the "
-              "model; tilt the container by {:.0f}° while pouring",
-              k + 1, trap.position.x, trap.position.y, trap.position.z, pour.tilt_deg));
+          out.warnings.push_back(
+              fmt::format("silicone piece {}: air trapped at ({:.1f}, {:.1f}, {:.1f}) cannot be vented "
+                          "without crossing the "
+                          "model; tilt the container by {:.0f}° while pouring",
+                          k + 1, trap.position.x, trap.position.y, trap.position.z, pour.tilt_deg));
       }
     }
     std::vector<Channel> resin_channels, silicone_channels[2];
@@ -1183,8 +1223,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     const auto prism_index = vdb::index_box(prism_box, *xform, 4);
     const double far = 4 * band;
     auto channel_grid = [&](const ChannelSet& set) {
-      if (set.channels.empty()) return vdb::sample([&](const Vec3d&) { return static_cast<float>(far); },
-                                                   openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(0)), xform, 1.0);
+      if (set.channels.empty())
+        return vdb::sample([&](const Vec3d&) { return static_cast<float>(far); },
+                           openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(0)), xform, 1.0);
       return vdb::sample([&](const Vec3d& x) { return static_cast<float>(set(x, far)); },
                          vdb::index_box(set.bounds(), *xform, 4), xform, 1.6);
     };
@@ -1195,7 +1236,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // ∂H's distance further out than the CSG band (keys, lips, plugs below); the lip is two
     // nozzle widths thick, at least 1 mm.
     const double lip = std::max(2 * printer.nozzle_diameter_mm, 1.0);
-    auto wide_hull = vdb::mesh_level_set(hull, xform, static_cast<float>(std::max(lip, 2.0) / voxel + vdb::kHalfBand + 1));
+    auto wide_hull =
+        vdb::mesh_level_set(hull, xform, static_cast<float>(std::max(lip, 2.0) / voxel + vdb::kHalfBand + 1));
     const vdb::Probe wide_probe(*wide_hull);
 
     // Keys between the shell halves: cones on half 2 standing up into sockets of half 1, where
@@ -1228,8 +1270,10 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         if (first < 0) continue;
         candidates.push_back({p0 + d * (0.5 * (first + last)), last - first, std::atan2(dir.y, dir.x)});
       }
-      std::sort(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) { return a.room > b.room; });
-      const double need = params.key_diameter_mm + 2 * params.key_clearance_mm + 4 * printer.nozzle_diameter_mm;
+      std::sort(candidates.begin(), candidates.end(),
+                [](const auto& a, const auto& b) { return a.room > b.room; });
+      const double need =
+          params.key_diameter_mm + 2 * params.key_clearance_mm + 4 * printer.nozzle_diameter_mm;
       const double spread = 2 * std::numbers::pi / params.keys * 0.6;
       std::vector<double> chosen_angles;
       for (const auto& cand : candidates) {
@@ -1244,8 +1288,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         chosen_angles.push_back(cand.angle);
       }
       if (static_cast<int>(keys.size()) < params.keys)
-        out.warnings.push_back(fmt::format("{} of {} registration keys fit in the shell wall (solids.wall_mm {:.1f})",
-                                           keys.size(), params.keys, wall));
+        out.warnings.push_back(
+            fmt::format("{} of {} registration keys fit in the shell wall (solids.wall_mm {:.1f})",
+                        keys.size(), params.keys, wall));
     }
     const Vec3d lift_v = vdb::to_vdb(out.lift_axis);
     auto key_sdf = [&](const Vec3d& x, double grow) {
@@ -1270,7 +1315,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         lo = std::min(lo, vdb::to_vdb(p).dot(e));
         hi = std::max(hi, vdb::to_vdb(p).dot(e));
       }
-      if (params.band_notches == 1) notch_planes.push_back({e, 0.5 * (lo + hi)});
+      if (params.band_notches == 1)
+        notch_planes.push_back({e, 0.5 * (lo + hi)});
       else {
         notch_planes.push_back({e, lo + 0.3 * (hi - lo)});
         notch_planes.push_back({e, lo + 0.7 * (hi - lo)});
@@ -1287,8 +1333,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // The shell: the prism minus the silicone's outer surface, minus resin channels and notches,
     // split into halves; keys join half 2 and cut sockets into half 1.
     progress.update("mold solids: shells", 0.6);
-    auto prism_ls = vdb::sample([&](const Vec3d& x) { return static_cast<float>(std::max(prism(x), -notch_sdf(x))); },
-                                prism_index, xform, 1.5);
+    auto prism_ls =
+        vdb::sample([&](const Vec3d& x) { return static_cast<float>(std::max(prism(x), -notch_sdf(x))); },
+                    prism_index, xform, 1.5);
     timer.lap("prism");
     auto shell_all = subtract(*subtract(*prism_ls, *hull_ls), *resin_grid);
     timer.lap("shell csg");
@@ -1297,9 +1344,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
           return static_cast<float>(std::max(-split(x), -key_sdf(x, params.key_clearance_mm)));
         },
         prism_index, xform, 2.0);
-    auto half1 = vdb::sample(
-        [&](const Vec3d& x) { return static_cast<float>(std::min(split(x), key_sdf(x, 0.0))); }, prism_index, xform,
-        2.0);
+    auto half1 =
+        vdb::sample([&](const Vec3d& x) { return static_cast<float>(std::min(split(x), key_sdf(x, 0.0))); },
+                    prism_index, xform, 2.0);
     timer.lap("shell fields");
 
     // The parts.
@@ -1369,7 +1416,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         const auto left = vdb::untangle(part.mesh, 6);
         if (!left) return tl::unexpected(left.error());
         if (*left > 0)
-          out.warnings.push_back(fmt::format("{} keeps {} self-intersecting face pairs after untangling", part.name, *left));
+          out.warnings.push_back(
+              fmt::format("{} keeps {} self-intersecting face pairs after untangling", part.name, *left));
         part.volume_mm3 = core::signed_volume(part.mesh);
         part.bbox = core::bounding_box(part.mesh);
         part.printed = kind != 2;
@@ -1408,8 +1456,12 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       }
       place_part(s, cap_down >= cap_up ? up * -1.0 : up, printer);
       auto& m = out.metamold[k];
-      const core::Vec3 axes[6] = {up, up * -1.0, out.lift_axis, out.lift_axis * -1.0,
-                                  vdb::from_vdb(prism_frame.a), vdb::from_vdb(prism_frame.a) * -1.0};
+      const core::Vec3 axes[6] = {up,
+                                  up * -1.0,
+                                  out.lift_axis,
+                                  out.lift_axis * -1.0,
+                                  vdb::from_vdb(prism_frame.a),
+                                  vdb::from_vdb(prism_frame.a) * -1.0};
       core::Vec3 best = axes[0];
       double best_cost = std::numeric_limits<double>::infinity();
       for (const auto& d : axes) {
@@ -1425,7 +1477,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     progress.update("mold solids", 1.0);
     return out;
   } catch (const openvdb::Exception& e) {
-    return core::fail(core::ErrorCode::Internal, std::string("OpenVDB failed while building the mold: ") + e.what());
+    return core::fail(core::ErrorCode::Internal,
+                      std::string("OpenVDB failed while building the mold: ") + e.what());
   } catch (const std::bad_alloc&) {
     return core::fail(core::ErrorCode::Internal,
                       "out of memory while building the mold solids; use larger voxels (solids.voxel_mm)");

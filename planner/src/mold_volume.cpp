@@ -40,7 +40,7 @@ std::vector<Vec3> fibonacci_sphere(int n) {
   return dirs;
 }
 
-constexpr int kMaxHullGrid = 400;  // quads along a side of the cube-sphere grid
+constexpr int kMaxHullGrid = 400;          // quads along a side of the cube-sphere grid
 constexpr double kMaxLatticePoints = 3e6;  // about 18 million tets, 14 GB
 
 struct Plane {
@@ -110,13 +110,22 @@ core::Mesh resample_convex(const core::Mesh& hull, double edge_mm) {
 
 std::string tetgen_failure(int code) {
   switch (code) {
-    case 1: return "TetGen ran out of memory (try a larger analysis edge length)";
-    case 2: return "TetGen failed internally";
-    case 3: return "TetGen found self-intersecting facets in the surface; run with --repair";
-    case 4: return "TetGen found a feature smaller than its tolerance (very small angles or gaps); run with --repair";
-    case 5: return "TetGen found two facets very close to each other (nearly touching shells or walls); run with --repair";
-    case 10: return "TetGen rejected the input surface (duplicate or degenerate facets); run with --repair";
-    default: return fmt::format("TetGen failed with code {}", code);
+    case 1:
+      return "TetGen ran out of memory (try a larger analysis edge length)";
+    case 2:
+      return "TetGen failed internally";
+    case 3:
+      return "TetGen found self-intersecting facets in the surface; run with --repair";
+    case 4:
+      return "TetGen found a feature smaller than its tolerance (very small angles or gaps); run with "
+             "--repair";
+    case 5:
+      return "TetGen found two facets very close to each other (nearly touching shells or walls); run with "
+             "--repair";
+    case 10:
+      return "TetGen rejected the input surface (duplicate or degenerate facets); run with --repair";
+    default:
+      return fmt::format("TetGen failed with code {}", code);
   }
 }
 
@@ -155,7 +164,8 @@ OffsetHull resample_hull(const OffsetPolytope& offset, double margin_mm, double 
     const SurfaceIndex index(hull.mesh);
     for (const auto& v : offset.inner.vertices) {
       const auto c = index.closest(v);
-      const bool inside = core::dot(c.point - v, core::triangle_normal(hull.mesh, hull.mesh.triangles[c.face])) > 0;
+      const bool inside =
+          core::dot(c.point - v, core::triangle_normal(hull.mesh, hull.mesh.triangles[c.face])) > 0;
       hull.clearance_mm = std::min(hull.clearance_mm, inside ? core::norm(c.point - v) : 0.0);
     }
     if (hull.clearance_mm >= 0.5 * margin_mm || longest * 1.2 / edge >= kMaxHullGrid) return hull;
@@ -168,8 +178,8 @@ OffsetHull offset_hull(const core::Mesh& object, double margin_mm, double edge_m
   return resample_hull(offset_polytope(object, margin_mm), margin_mm, edge_mm);
 }
 
-core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge_mm, const MoldVolumeParams& params,
-                                           core::Progress& progress) {
+core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge_mm,
+                                           const MoldVolumeParams& params, core::Progress& progress) {
   MOLDCELL_ASSERT(edge_mm > 0);
   progress.update("tetrahedra", 0.0);
   VolumeSeedParams seed_params;
@@ -226,20 +236,23 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   {
     const double tiny = 1e-7 * core::bounding_box(object).diagonal();
     for (int s = 0; s < shells; ++s) {
-      if (best_face[s] < 0) return core::fail(core::ErrorCode::InvalidMesh, "a shell of the surface has no area");
+      if (best_face[s] < 0)
+        return core::fail(core::ErrorCode::InvalidMesh, "a shell of the surface has no area");
       const auto& t = object.triangles[best_face[s]];
       const Vec3 centre = (object.vertices[t[0]] + object.vertices[t[1]] + object.vertices[t[2]]) / 3.0;
       const Vec3 inward = -core::normalized(core::triangle_normal(object, t));
       const auto hit = index.first_hit(centre + inward * tiny, inward);
       if (!hit)
-        return core::fail(core::ErrorCode::InvalidMesh,
-                          "a shell of the surface is open or inside out (no inside found); run with --repair");
+        return core::fail(
+            core::ErrorCode::InvalidMesh,
+            "a shell of the surface is open or inside out (no inside found); run with --repair");
       holes.push_back(centre + inward * (tiny + *hit * 0.5));
     }
   }
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
-  const VolumeSeeds seeds = volume_seeds(object, index, hull, SurfaceIndex(hull), offset_hull.clearance_mm, seed_params);
+  const VolumeSeeds seeds =
+      volume_seeds(object, index, hull, SurfaceIndex(hull), offset_hull.clearance_mm, seed_params);
   if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
   progress.update("tetrahedra", 0.25);
 
@@ -270,7 +283,8 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
     tetgenio::init(&facet.polygonlist[0]);
     facet.polygonlist[0].numberofvertices = 3;
     facet.polygonlist[0].vertexlist = new int[3];
-    for (int k = 0; k < 3; ++k) facet.polygonlist[0].vertexlist[k] = static_cast<int>(t[k]) + (on_object ? 0 : n_object);
+    for (int k = 0; k < 3; ++k)
+      facet.polygonlist[0].vertexlist[k] = static_cast<int>(t[k]) + (on_object ? 0 : n_object);
     in.facetmarkerlist[f] = on_object ? 1 : 2;
   }
   in.numberofholes = static_cast<int>(holes.size());
@@ -309,7 +323,8 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
   std::size_t used = 0;
   for (std::size_t i = 0; i < n_points; ++i) {
     if (renumber[i] < 0 && i < static_cast<std::size_t>(n_object + n_hull))
-      return core::fail(core::ErrorCode::Internal, "TetGen left a vertex of M or of the hull outside every tet");
+      return core::fail(core::ErrorCode::Internal,
+                        "TetGen left a vertex of M or of the hull outside every tet");
     if (renumber[i] >= 0) renumber[i] = static_cast<std::int32_t>(used++);
   }
   MoldVolume result;
@@ -350,8 +365,9 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
       const std::array<std::uint32_t, 3> f{tet[kFace[k][0]], tet[kFace[k][1]], tet[kFace[k][2]]};
       const auto kind = vol.point_kind[f[0]];
       if (vol.point_kind[f[1]] != kind || vol.point_kind[f[2]] != kind || kind == 0)
-        return core::fail(core::ErrorCode::Internal,
-                          "TetGen split a surface facet (a boundary face joins object, hull or inner points)");
+        return core::fail(
+            core::ErrorCode::Internal,
+            "TetGen split a surface facet (a boundary face joins object, hull or inner points)");
       if (kind == static_cast<std::uint8_t>(PointKind::Object)) {
         vol.object_faces.push_back({f[0], f[2], f[1]});
         result.object_face_shell.push_back(dense[vertex_shell[f[0]]]);
@@ -360,11 +376,12 @@ core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge
       }
     }
   if (vol.object_faces.size() != object.triangles.size() || vol.hull_faces.size() != hull.triangles.size())
-    return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("the tet mesh boundary has {} object and {} hull faces instead of {} and {}; "
-                                  "the surface is probably not closed or self-intersects; run with --repair",
-                                  vol.object_faces.size(), vol.hull_faces.size(), object.triangles.size(),
-                                  hull.triangles.size()));
+    return core::fail(
+        core::ErrorCode::InvalidMesh,
+        fmt::format("the tet mesh boundary has {} object and {} hull faces instead of {} and {}; "
+                    "the surface is probably not closed or self-intersects; run with --repair",
+                    vol.object_faces.size(), vol.hull_faces.size(), object.triangles.size(),
+                    hull.triangles.size()));
   result.object_shells = shells;
   result.layer_seeds = seeds.layer + seeds.hull_layer;
   result.lattice_seeds = seeds.lattice;

@@ -138,12 +138,14 @@ struct Score {
 
 }  // namespace
 
-core::Result<PartingDirections> parting_directions(const core::Mesh& object, const PartingDirectionParams& params,
+core::Result<PartingDirections> parting_directions(const core::Mesh& object,
+                                                   const PartingDirectionParams& params,
                                                    core::Progress& progress) {
   const SurfaceIndex index(object);
   const double diag = core::bounding_box(object).diagonal();
   const auto nf = object.triangles.size();
-  const std::size_t stride = std::max<std::size_t>(1, (nf + params.visibility_samples - 1) / params.visibility_samples);
+  const std::size_t stride =
+      std::max<std::size_t>(1, (nf + params.visibility_samples - 1) / params.visibility_samples);
   std::vector<Sample> samples;
   double total_area = 0;
   for (std::size_t f = 0; f < nf; f += stride) {
@@ -211,7 +213,8 @@ core::Result<PartingDirections> parting_directions(const core::Mesh& object, con
       }
     }
   if (!std::isfinite(best_hidden))
-    return core::fail(core::ErrorCode::InvalidArgument, "no direction pair is at least min_pair_angle_deg apart");
+    return core::fail(core::ErrorCode::InvalidArgument,
+                      "no direction pair is at least min_pair_angle_deg apart");
   best.hidden_fraction_pair = best_hidden;
   best.hidden_fraction_d1 = hidden_area(&visible[best_i * words], nullptr);
   best.hidden_fraction_d2 = hidden_area(&visible[best_j * words], nullptr);

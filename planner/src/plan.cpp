@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <future>
 #include <cmath>
+#include <future>
 #include <numbers>
 
 #include <fmt/format.h>
@@ -67,7 +67,6 @@ class CancelOnly final : public core::Progress {
   std::atomic<double> fraction_{0};
 };
 
-
 double median(std::vector<double> values) {
   if (values.empty()) return 0;
   const auto mid = values.begin() + values.size() / 2;
@@ -77,12 +76,13 @@ double median(std::vector<double> values) {
 
 // Angles (degrees, 90 = perpendicular) between C and M along C's traces on M: for every face
 // edge joining two Object points, the face's plane against M's plane at the edge midpoint.
-std::vector<double> membrane_angles(const MembraneSurface& c, const core::Mesh& object, const SurfaceIndex& index) {
+std::vector<double> membrane_angles(const MembraneSurface& c, const core::Mesh& object,
+                                    const SurfaceIndex& index) {
   std::vector<double> angles;
   for (std::size_t f = 0; f < c.faces.size(); ++f) {
     const auto& t = c.faces[f];
-    const core::Vec3 n = core::normalized(
-        core::cross(c.points[t[1]] - c.points[t[0]], c.points[t[2]] - c.points[t[0]]));
+    const core::Vec3 n =
+        core::normalized(core::cross(c.points[t[1]] - c.points[t[0]], c.points[t[2]] - c.points[t[0]]));
     if (core::norm(n) == 0) continue;
     for (int k = 0; k < 3; ++k) {
       const auto a = t[k], b = t[(k + 1) % 3];
@@ -121,7 +121,8 @@ void membrane_areas(const MembraneSurface& c, const std::vector<std::array<std::
       paper += cut[e] == EdgeCut::Additional;
       topological += cut[e] == EdgeCut::Topological;
     }
-    const double share = paper + topological > 0 ? static_cast<double>(topological) / (paper + topological) : 0.0;
+    const double share =
+        paper + topological > 0 ? static_cast<double>(topological) / (paper + topological) : 0.0;
     q.completion_area_mm2 += share * a;
     q.additional_area_mm2 += (1 - share) * a;
   }
@@ -149,8 +150,9 @@ struct Context {
 };
 
 // Escape paths → membrane edges → completion → membrane surface → smoothing, for one metric.
-core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& params, const EscapePathParams& escape,
-                                     core::Progress& progress, Stopwatch* watch) {
+core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& params,
+                                     const EscapePathParams& escape, core::Progress& progress,
+                                     Stopwatch* watch) {
   LayoutPass pass;
   auto paths = escape_paths(ctx.volume, ctx.graph, ctx.distance, escape);
   if (!paths) return tl::unexpected(paths.error());
@@ -161,10 +163,10 @@ core::Result<LayoutPass> layout_pass(const Context& ctx, const PlanParams& param
   if (!edges) return tl::unexpected(edges.error());
   pass.edges = std::move(*edges);
   if (watch) watch->lap("membrane edges");
-  const CutVolume cv{ctx.volume, ctx.mold.tet_neighbors, ctx.graph, ctx.tet_edges, ctx.mold.object_face_shell,
-                     ctx.mold.object_shells};
-  pass.completion = complete_cut_layout(cv, pass.paths.forest.distance, ctx.object_area_mm2, params.completion,
-                                        pass.edges.cut);
+  const CutVolume cv{ctx.volume,    ctx.mold.tet_neighbors,     ctx.graph,
+                     ctx.tet_edges, ctx.mold.object_face_shell, ctx.mold.object_shells};
+  pass.completion = complete_cut_layout(cv, pass.paths.forest.distance, ctx.object_area_mm2,
+                                        params.completion, pass.edges.cut);
   pass.cuts = tet_edge_cuts(ctx.tet_edges, pass.edges.cut);
   if (watch) watch->lap("completion");
   auto surface = extract_membranes(ctx.volume, pass.cuts, params.meshing, &progress);
@@ -184,14 +186,16 @@ core::Result<void> check_input(const core::Mesh& model, const std::string& name)
   auto report = core::validate(model, vp);
   if (!report) return tl::unexpected(report.error());
   if (report->internal_voids > 0)
-    return core::fail(core::ErrorCode::Unsupported,
-                      fmt::format("{} has {} sealed internal void(s): a sealed void cannot be cast (no silicone "
-                                  "can reach it and the cast could not be demolded around it); --repair fills it",
-                                  name, report->internal_voids));
+    return core::fail(
+        core::ErrorCode::Unsupported,
+        fmt::format("{} has {} sealed internal void(s): a sealed void cannot be cast (no silicone "
+                    "can reach it and the cast could not be demolded around it); --repair fills it",
+                    name, report->internal_voids));
   if (!report->closed || !report->manifold || !report->oriented)
-    return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("{} is not a closed, manifold, consistently oriented surface ({}); {}", name,
-                                  report->problems, report->advice.empty() ? "run with --repair" : report->advice));
+    return core::fail(
+        core::ErrorCode::InvalidMesh,
+        fmt::format("{} is not a closed, manifold, consistently oriented surface ({}); {}", name,
+                    report->problems, report->advice.empty() ? "run with --repair" : report->advice));
   if (!report->outward)
     return core::fail(core::ErrorCode::InvalidMesh, fmt::format("{} is inside out; run with --repair", name));
   // Debris shells (a voxel rebuild leaves zero-volume ones at thin tips) would be wrapped whole by
@@ -201,15 +205,17 @@ core::Result<void> check_input(const core::Mesh& model, const std::string& name)
   if (const auto tiny = core::tiny_shells(*report, min_shell_mm3); !tiny.empty()) {
     double total_mm3 = 0;
     for (auto s : tiny) total_mm3 += std::abs(report->shells[s].volume_mm3);
-    return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("{} has {} closed shell{} under {:g} mm³ ({:.3g} mm³ in all): debris that a "
-                                  "silicone piece would enclose; run with --repair, which drops them",
-                                  name, tiny.size(), tiny.size() == 1 ? "" : "s", min_shell_mm3, total_mm3));
+    return core::fail(
+        core::ErrorCode::InvalidMesh,
+        fmt::format("{} has {} closed shell{} under {:g} mm³ ({:.3g} mm³ in all): debris that a "
+                    "silicone piece would enclose; run with --repair, which drops them",
+                    name, tiny.size(), tiny.size() == 1 ? "" : "s", min_shell_mm3, total_mm3));
   }
   for (std::size_t s = 0; s < report->shells.size(); ++s)
     if (report->shells[s].enclosed_by >= 0)
-      return core::fail(core::ErrorCode::Unsupported,
-                        fmt::format("{} has a shell inside another shell: nested parts cannot be cast in one mold", name));
+      return core::fail(
+          core::ErrorCode::Unsupported,
+          fmt::format("{} has a shell inside another shell: nested parts cannot be cast in one mold", name));
   return {};
 }
 
@@ -217,10 +223,11 @@ core::Result<void> no_crossings(const core::Mesh& model, const std::string& name
   auto pairs = core::count_self_intersections(model);
   if (!pairs) return tl::unexpected(pairs.error());
   if (*pairs > 0)
-    return core::fail(core::ErrorCode::InvalidMesh,
-                      fmt::format("{} intersects itself ({} pairs of faces); the mold volume cannot be tetrahedralised; "
-                                  "run with --repair",
-                                  name, *pairs));
+    return core::fail(
+        core::ErrorCode::InvalidMesh,
+        fmt::format("{} intersects itself ({} pairs of faces); the mold volume cannot be tetrahedralised; "
+                    "run with --repair",
+                    name, *pairs));
   return {};
 }
 
@@ -284,8 +291,8 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   const HullQuery hull{&hull_index, centre, out.volume.hull_edge_mm, out.volume.hull_clearance_mm};
   watch.lap("distances");
 
-  const Context ctx{out.volume, vol,  graph,     tet_edges, *distance, object, object_index,
-                    hull,       hull_mesh, core::surface_area(object)};
+  const Context ctx{out.volume, vol,          graph, tet_edges, *distance,
+                    object,     object_index, hull,  hull_mesh, core::surface_area(object)};
   auto pass = layout_pass(ctx, params, params.escape, progress, &watch);
   if (!pass) return tl::unexpected(pass.error());
   out.cuts = std::move(pass->cuts);
@@ -332,8 +339,8 @@ core::Result<CutLayout> plan(const core::Mesh& model, const std::string& name, c
   watch.lap("quality");
 
   if (params.removability.enabled) {
-    auto m1 = detail::removability(out, params, params.removability, graph, tet_edges, *distance, object_index,
-                                   hull_mesh, hull, progress);
+    auto m1 = detail::removability(out, params, params.removability, graph, tet_edges, *distance,
+                                   object_index, hull_mesh, hull, progress);
     if (!m1) return tl::unexpected(m1.error());
     out.removability = *m1;
     watch.lap("removability");
@@ -399,7 +406,10 @@ nlohmann::json plan_report(const CutLayout& layout, const PlanParams& params) {
   const auto& q = layout.quality;
   json pieces = json::array();
   for (const auto& p : q.topology.pieces)
-    pieces.push_back({{"vertices", p.vertices}, {"tets", p.tets}, {"touches_hull", p.touches_hull}, {"b1", p.b1},
+    pieces.push_back({{"vertices", p.vertices},
+                      {"tets", p.tets},
+                      {"touches_hull", p.touches_hull},
+                      {"b1", p.b1},
                       {"b2", p.b2}});
   j["quality"] = {{"pieces", pieces},
                   {"piece_count", q.topology.pieces.size()},

@@ -22,7 +22,9 @@ namespace moldcell::planner {
 
 static_assert(std::endian::native == std::endian::little, "the binary writers assume a little-endian host");
 
-void describe(PlanOutputParams& p, core::FieldVisitor& v) { v.field("binary", p.binary); }
+void describe(PlanOutputParams& p, core::FieldVisitor& v) {
+  v.field("binary", p.binary);
+}
 
 std::array<std::uint8_t, 3> membrane_colour(MembraneKind kind) {
   if (kind == MembraneKind::Additional) return {230, 40, 40};
@@ -55,8 +57,9 @@ class Sink {
   std::string buf_;
 };
 
-core::Result<void> finish(Sink& sink, const std::filesystem::path&) { return sink.finish(); }
-
+core::Result<void> finish(Sink& sink, const std::filesystem::path&) {
+  return sink.finish();
+}
 
 // ---------------------------------------------------------------------------------------------
 // cut_layout.ply
@@ -73,10 +76,13 @@ core::Result<void> write_cut_layout_ply(const std::filesystem::path& path, const
                                         const PlanOutputParams& params) {
   const std::size_t nv = s.points.size(), nf = s.faces.size();
   if (s.point_constraint.size() != nv || s.face_kind.size() != nf || s.face_patch.size() != nf)
-    return core::fail(ErrorCode::InvalidArgument, path.string() + ": the membrane arrays do not match its faces and points");
+    return core::fail(ErrorCode::InvalidArgument,
+                      path.string() + ": the membrane arrays do not match its faces and points");
   for (const auto& t : s.faces)
     for (auto i : t)
-      if (i >= nv) return core::fail(ErrorCode::InvalidArgument, fmt::format("{}: a face has the out-of-range index {}", path.string(), i));
+      if (i >= nv)
+        return core::fail(ErrorCode::InvalidArgument,
+                          fmt::format("{}: a face has the out-of-range index {}", path.string(), i));
   Sink out(path);
   out.text("ply\nformat {} 1.0\n", params.binary ? "binary_little_endian" : "ascii");
   out.text("comment moldcell cut layout: parting membranes blue, additional membranes red\n");
@@ -100,7 +106,8 @@ core::Result<void> write_cut_layout_ply(const std::filesystem::path& path, const
       out.put(s.face_kind[f]);
       out.put(s.face_patch[f]);
     } else {
-      out.text("3 {} {} {} {} {} {} {} {}\n", t[0], t[1], t[2], c[0], c[1], c[2], int(s.face_kind[f]), s.face_patch[f]);
+      out.text("3 {} {} {} {} {} {} {} {}\n", t[0], t[1], t[2], c[0], c[1], c[2], int(s.face_kind[f]),
+               s.face_patch[f]);
     }
   }
   return finish(out, path);
@@ -130,7 +137,8 @@ class PlyBody {
     } else {
       long long wide = 0;
       auto [ptr, ec] = std::from_chars(first, last, wide);
-      if (ec != std::errc() || wide < std::numeric_limits<T>::min() || wide > std::numeric_limits<T>::max()) return false;
+      if (ec != std::errc() || wide < std::numeric_limits<T>::min() || wide > std::numeric_limits<T>::max())
+        return false;
       value = T(wide);
       pos_ = std::size_t(ptr - data_.data());
     }
@@ -187,20 +195,23 @@ core::Result<MembraneSurface> read_cut_layout_ply(const std::filesystem::path& p
     auto& p = s.points[v];
     if (!body.read(p.x) || !body.read(p.y) || !body.read(p.z) || !body.read(s.point_constraint[v]))
       return bad(fmt::format("vertex {} is truncated", v));
-    if (s.point_constraint[v] > std::uint8_t(MembranePoint::Polyline)) return bad(fmt::format("vertex {} has a bad constraint", v));
+    if (s.point_constraint[v] > std::uint8_t(MembranePoint::Polyline))
+      return bad(fmt::format("vertex {} has a bad constraint", v));
   }
   for (std::size_t f = 0; f < nf; ++f) {
     std::uint8_t n = 0, rgb[3];
     std::int32_t idx[3];
     if (!body.read(n) || n != 3) return bad(fmt::format("face {} is not a triangle", f));
-    if (!body.read(idx[0]) || !body.read(idx[1]) || !body.read(idx[2]) || !body.read(rgb[0]) || !body.read(rgb[1]) ||
-        !body.read(rgb[2]) || !body.read(s.face_kind[f]) || !body.read(s.face_patch[f]))
+    if (!body.read(idx[0]) || !body.read(idx[1]) || !body.read(idx[2]) || !body.read(rgb[0]) ||
+        !body.read(rgb[1]) || !body.read(rgb[2]) || !body.read(s.face_kind[f]) || !body.read(s.face_patch[f]))
       return bad(fmt::format("face {} is truncated", f));
     for (int k = 0; k < 3; ++k) {
-      if (idx[k] < 0 || std::size_t(idx[k]) >= nv) return bad(fmt::format("face {} has the bad index {}", f, idx[k]));
+      if (idx[k] < 0 || std::size_t(idx[k]) >= nv)
+        return bad(fmt::format("face {} has the bad index {}", f, idx[k]));
       s.faces[f][k] = std::uint32_t(idx[k]);
     }
-    if (s.face_kind[f] > std::uint8_t(MembraneKind::Additional)) return bad(fmt::format("face {} has a bad kind", f));
+    if (s.face_kind[f] > std::uint8_t(MembraneKind::Additional))
+      return bad(fmt::format("face {} has a bad kind", f));
     s.patch_count = std::max(s.patch_count, s.face_patch[f] + 1);
   }
   return s;
@@ -215,7 +226,7 @@ struct VtuArray {
   const char* name;
   const char* type;  // VTK type name
   int components;
-  std::size_t values;     // count of scalar values (tuples × components)
+  std::size_t values;      // count of scalar values (tuples × components)
   std::size_t value_size;  // bytes per value
   // Writes all values; binary or as text separated by spaces.
   std::function<void(Sink&, bool)> write;
@@ -247,35 +258,51 @@ VtuArray make_array(const char* name, const char* type, int components, std::siz
 }  // namespace
 
 core::Result<void> write_volume_vtu(const std::filesystem::path& path, const TetVolume& volume,
-                                    const VolumeLabels& labels, const EdgeCuts* cuts, const PlanOutputParams& params) {
+                                    const VolumeLabels& labels, const EdgeCuts* cuts,
+                                    const PlanOutputParams& params) {
   const std::size_t np = volume.points.size(), nt = volume.tets.size();
   auto sized = [](std::size_t have, std::size_t want) { return have == 0 || have == want; };
-  if (volume.point_kind.size() != np || !sized(labels.point_side.size(), np) || !sized(labels.tet_side.size(), nt) ||
-      !sized(labels.tet_piece.size(), nt) ||
+  if (volume.point_kind.size() != np || !sized(labels.point_side.size(), np) ||
+      !sized(labels.tet_side.size(), nt) || !sized(labels.tet_piece.size(), nt) ||
       (cuts && (cuts->tet_edge_mask.size() != nt || !sized(cuts->tet_edge_kind.size(), nt))))
-    return core::fail(ErrorCode::InvalidArgument, path.string() + ": a label or cut array does not have one entry per point or tet");
+    return core::fail(ErrorCode::InvalidArgument,
+                      path.string() + ": a label or cut array does not have one entry per point or tet");
   for (const auto& t : volume.tets)
     for (auto i : t)
-      if (i >= np) return core::fail(ErrorCode::InvalidArgument, fmt::format("{}: a tet has the out-of-range index {}", path.string(), i));
+      if (i >= np)
+        return core::fail(ErrorCode::InvalidArgument,
+                          fmt::format("{}: a tet has the out-of-range index {}", path.string(), i));
 
   std::vector<VtuArray> point_data, cell_data, points, cells;
-  point_data.push_back(make_array<std::uint8_t>("point_kind", "UInt8", 1, np, [&](std::size_t i) { return volume.point_kind[i]; }));
+  point_data.push_back(make_array<std::uint8_t>("point_kind", "UInt8", 1, np,
+                                                [&](std::size_t i) { return volume.point_kind[i]; }));
   if (!labels.point_side.empty())
-    point_data.push_back(make_array<std::uint8_t>("point_side", "UInt8", 1, np, [&](std::size_t i) { return labels.point_side[i]; }));
+    point_data.push_back(make_array<std::uint8_t>("point_side", "UInt8", 1, np,
+                                                  [&](std::size_t i) { return labels.point_side[i]; }));
   if (!labels.tet_side.empty())
-    cell_data.push_back(make_array<std::uint8_t>("side", "UInt8", 1, nt, [&](std::size_t i) { return labels.tet_side[i]; }));
+    cell_data.push_back(
+        make_array<std::uint8_t>("side", "UInt8", 1, nt, [&](std::size_t i) { return labels.tet_side[i]; }));
   if (!labels.tet_piece.empty())
-    cell_data.push_back(make_array<std::int32_t>("piece", "Int32", 1, nt, [&](std::size_t i) { return labels.tet_piece[i]; }));
+    cell_data.push_back(make_array<std::int32_t>("piece", "Int32", 1, nt,
+                                                 [&](std::size_t i) { return labels.tet_piece[i]; }));
   if (cuts) {
-    cell_data.push_back(make_array<std::uint8_t>("cut_mask", "UInt8", 1, nt, [&](std::size_t i) { return std::uint8_t(cuts->tet_edge_mask[i] & 63); }));
+    cell_data.push_back(make_array<std::uint8_t>("cut_mask", "UInt8", 1, nt, [&](std::size_t i) {
+      return std::uint8_t(cuts->tet_edge_mask[i] & 63);
+    }));
     cell_data.push_back(make_array<std::uint8_t>("additional_mask", "UInt8", 1, nt, [&](std::size_t i) {
-      return std::uint8_t(cuts->tet_edge_kind.empty() ? 0 : cuts->tet_edge_kind[i] & cuts->tet_edge_mask[i] & 63);
+      return std::uint8_t(cuts->tet_edge_kind.empty() ? 0
+                                                      : cuts->tet_edge_kind[i] & cuts->tet_edge_mask[i] & 63);
     }));
   }
-  points.push_back(make_array<double>("Points", "Float64", 3, 3 * np, [&](std::size_t i) { return volume.points[i / 3][int(i % 3)]; }));
-  cells.push_back(make_array<std::int64_t>("connectivity", "Int64", 1, 4 * nt, [&](std::size_t i) { return std::int64_t(volume.tets[i / 4][i % 4]); }));
-  cells.push_back(make_array<std::int64_t>("offsets", "Int64", 1, nt, [](std::size_t i) { return std::int64_t(4 * (i + 1)); }));
-  cells.push_back(make_array<std::uint8_t>("types", "UInt8", 1, nt, [](std::size_t) { return std::uint8_t(10); }));
+  points.push_back(make_array<double>("Points", "Float64", 3, 3 * np,
+                                      [&](std::size_t i) { return volume.points[i / 3][int(i % 3)]; }));
+  cells.push_back(make_array<std::int64_t>("connectivity", "Int64", 1, 4 * nt, [&](std::size_t i) {
+    return std::int64_t(volume.tets[i / 4][i % 4]);
+  }));
+  cells.push_back(make_array<std::int64_t>("offsets", "Int64", 1, nt,
+                                           [](std::size_t i) { return std::int64_t(4 * (i + 1)); }));
+  cells.push_back(
+      make_array<std::uint8_t>("types", "UInt8", 1, nt, [](std::size_t) { return std::uint8_t(10); }));
 
   Sink out(path);
   const bool binary = params.binary;
@@ -300,10 +327,13 @@ core::Result<void> write_volume_vtu(const std::filesystem::path& path, const Tet
   };
   out.text("<?xml version=\"1.0\"?>\n");
   out.text("<!-- moldcell mold volume: tets of the silicone region O with side and piece labels -->\n");
-  out.text("<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n");
+  out.text(
+      "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" "
+      "header_type=\"UInt64\">\n");
   out.text("  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">\n", np, nt);
   section("PointData", point_data, " Scalars=\"point_kind\"");
-  section("CellData", cell_data, cell_data.empty() ? "" : (labels.tet_side.empty() ? "" : " Scalars=\"side\""));
+  section("CellData", cell_data,
+          cell_data.empty() ? "" : (labels.tet_side.empty() ? "" : " Scalars=\"side\""));
   section("Points", points, "");
   section("Cells", cells, "");
   out.text("    </Piece>\n  </UnstructuredGrid>\n");

@@ -36,22 +36,29 @@ core::Result<SmoothingStats> smooth_membranes(MembraneSurface& surface, const co
                                               core::Progress* progress) {
   using core::ErrorCode;
   if (params.iterations < 0 || params.iterations > 1000)
-    return core::fail(ErrorCode::InvalidArgument, fmt::format("smoothing: iterations = {} is outside [0, 1000]", params.iterations));
+    return core::fail(ErrorCode::InvalidArgument,
+                      fmt::format("smoothing: iterations = {} is outside [0, 1000]", params.iterations));
   if (!(params.damping > 0 && params.damping <= 1))
-    return core::fail(ErrorCode::InvalidArgument, fmt::format("smoothing: damping = {} is outside (0, 1]", params.damping));
+    return core::fail(ErrorCode::InvalidArgument,
+                      fmt::format("smoothing: damping = {} is outside (0, 1]", params.damping));
   const std::size_t nv = surface.points.size();
   if (surface.face_kind.size() != surface.faces.size() || surface.point_constraint.size() != nv)
-    return core::fail(ErrorCode::InvalidArgument, "smoothing: the membrane arrays do not match its faces and points");
+    return core::fail(ErrorCode::InvalidArgument,
+                      "smoothing: the membrane arrays do not match its faces and points");
   for (const auto& t : surface.faces)
     for (auto i : t)
-      if (i >= nv) return core::fail(ErrorCode::InvalidArgument, fmt::format("smoothing: a face has the out-of-range index {}", i));
+      if (i >= nv)
+        return core::fail(ErrorCode::InvalidArgument,
+                          fmt::format("smoothing: a face has the out-of-range index {}", i));
 
   bool need[3] = {false, false, false};
   for (auto c : surface.point_constraint) need[surface_of(c)] = true;
   if (need[1] && object.empty())
-    return core::fail(ErrorCode::InvalidArgument, "smoothing: the membranes reach M but the object mesh is empty");
+    return core::fail(ErrorCode::InvalidArgument,
+                      "smoothing: the membranes reach M but the object mesh is empty");
   if (need[2] && hull.empty())
-    return core::fail(ErrorCode::InvalidArgument, "smoothing: the membranes reach the hull but the hull mesh is empty");
+    return core::fail(ErrorCode::InvalidArgument,
+                      "smoothing: the membranes reach the hull but the hull mesh is empty");
   std::unique_ptr<SurfaceIndex> index[3];
   if (need[1]) index[1] = std::make_unique<SurfaceIndex>(object);
   if (need[2]) index[2] = std::make_unique<SurfaceIndex>(hull);

@@ -25,8 +25,12 @@ struct SurfaceIndex::Impl {
 };
 
 namespace {
-Point to_point(const core::Vec3& v) { return {v.x, v.y, v.z}; }
-core::Vec3 to_vec(const Point& p) { return {p.x(), p.y(), p.z()}; }
+Point to_point(const core::Vec3& v) {
+  return {v.x, v.y, v.z};
+}
+core::Vec3 to_vec(const Point& p) {
+  return {p.x(), p.y(), p.z()};
+}
 }  // namespace
 
 SurfaceIndex::SurfaceIndex(const core::Mesh& mesh) : impl_(std::make_unique<Impl>()) {
@@ -53,7 +57,8 @@ SurfaceIndex::Closest SurfaceIndex::closest(const core::Vec3& p) const {
 }
 
 SurfaceIndex::Closest SurfaceIndex::closest(const core::Vec3& p, const Closest& hint) const {
-  const Impl::Tree::Point_and_primitive_id hinted(to_point(hint.point), impl_->triangles.cbegin() + hint.face);
+  const Impl::Tree::Point_and_primitive_id hinted(to_point(hint.point),
+                                                  impl_->triangles.cbegin() + hint.face);
   const auto [point, id] = impl_->tree.closest_point_and_primitive(to_point(p), hinted);
   return {to_vec(point), face_index(impl_->triangles, id)};
 }

@@ -25,8 +25,12 @@ Face sorted_face(Face f) {
 
 }  // namespace
 
-core::Mesh object_surface_mesh(const TetVolume& volume) { return faces_to_mesh(volume, volume.object_faces); }
-core::Mesh hull_surface_mesh(const TetVolume& volume) { return faces_to_mesh(volume, volume.hull_faces); }
+core::Mesh object_surface_mesh(const TetVolume& volume) {
+  return faces_to_mesh(volume, volume.object_faces);
+}
+core::Mesh hull_surface_mesh(const TetVolume& volume) {
+  return faces_to_mesh(volume, volume.hull_faces);
+}
 
 std::string check_invariants(const TetVolume& volume) {
   const auto n = volume.points.size();
@@ -36,13 +40,15 @@ std::string check_invariants(const TetVolume& volume) {
     for (auto i : tet)
       if (i >= n) return fmt::format("tet {} has the out-of-range index {}", t, i);
     const auto& p = volume.points;
-    const double v = core::dot(p[tet[1]] - p[tet[0]], core::cross(p[tet[2]] - p[tet[0]], p[tet[3]] - p[tet[0]]));
+    const double v =
+        core::dot(p[tet[1]] - p[tet[0]], core::cross(p[tet[2]] - p[tet[0]], p[tet[3]] - p[tet[0]]));
     if (!(v > 0)) return fmt::format("tet {} is not positively oriented (6V = {})", t, v);
   }
   std::vector<Face> tet_faces;
   tet_faces.reserve(volume.tets.size() * 4);
   for (const auto& tet : volume.tets)
-    for (int i = 0; i < 4; ++i) tet_faces.push_back(sorted_face({tet[(i + 1) % 4], tet[(i + 2) % 4], tet[(i + 3) % 4]}));
+    for (int i = 0; i < 4; ++i)
+      tet_faces.push_back(sorted_face({tet[(i + 1) % 4], tet[(i + 2) % 4], tet[(i + 3) % 4]}));
   std::sort(tet_faces.begin(), tet_faces.end());
   auto check_faces = [&](const std::vector<std::array<std::uint32_t, 3>>& faces, PointKind kind,
                          const char* name) -> std::string {
@@ -52,7 +58,8 @@ std::string check_invariants(const TetVolume& volume) {
         if (volume.point_kind[i] != static_cast<std::uint8_t>(kind))
           return fmt::format("{} face {} has a corner of the wrong kind", name, f);
       }
-      if (!std::binary_search(tet_faces.begin(), tet_faces.end(), sorted_face(faces[f]))) return fmt::format("{} face {} is not a tet face", name, f);
+      if (!std::binary_search(tet_faces.begin(), tet_faces.end(), sorted_face(faces[f])))
+        return fmt::format("{} face {} is not a tet face", name, f);
     }
     return {};
   };

@@ -48,11 +48,17 @@ struct PointTets {
 // regions never meet).
 class BallGrowth {
  public:
-  BallGrowth(const TetVolume& volume, const EdgeGraph& graph, const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
-             std::span<const double> priority, std::vector<EdgeCut>& cut)
-      : volume_(volume), graph_(graph), tet_edges_(tet_edges), priority_(priority), cut_(cut),
+  BallGrowth(const TetVolume& volume, const EdgeGraph& graph,
+             const std::vector<std::array<std::uint32_t, 6>>& tet_edges, std::span<const double> priority,
+             std::vector<EdgeCut>& cut)
+      : volume_(volume),
+        graph_(graph),
+        tet_edges_(tet_edges),
+        priority_(priority),
+        cut_(cut),
         point_tets_(volume.points.size(), volume.tets),
-        state_(volume.points.size(), kUnseen), slot_(volume.points.size(), -1) {}
+        state_(volume.points.size(), kUnseen),
+        slot_(volume.points.size(), -1) {}
 
   void seed(std::uint32_t v) {
     add(v, /*force=*/true);  // no region neighbours yet: R = {v}
@@ -172,7 +178,8 @@ class BallGrowth {
 CutComplex cut_complex(const CutVolume& cv, const std::vector<EdgeCut>& cut) {
   std::vector<std::uint8_t> flags(cut.size());
   for (std::size_t e = 0; e < cut.size(); ++e) flags[e] = cut[e] != EdgeCut::None;
-  return cut_complex(cv.volume, cv.tet_neighbors, cv.graph, cv.tet_edges, flags, cv.object_face_shell, cv.shells);
+  return cut_complex(cv.volume, cv.tet_neighbors, cv.graph, cv.tet_edges, flags, cv.object_face_shell,
+                     cv.shells);
 }
 
 // Σ V_t / (2|e|): the Voronoi dual facet of e spans, with the two half edges, pyramids of volume
@@ -183,7 +190,8 @@ std::vector<double> edge_dual_area(const TetVolume& volume, const EdgeGraph& gra
   std::vector<double> tet_volume_sum(graph.edges.size(), 0.0);
   for (std::size_t t = 0; t < volume.tets.size(); ++t) {
     const auto& tet = volume.tets[t];
-    const double v = core::dot(p[tet[1]] - p[tet[0]], core::cross(p[tet[2]] - p[tet[0]], p[tet[3]] - p[tet[0]])) / 6;
+    const double v =
+        core::dot(p[tet[1]] - p[tet[0]], core::cross(p[tet[2]] - p[tet[0]], p[tet[3]] - p[tet[0]])) / 6;
     for (auto e : tet_edges[t]) tet_volume_sum[e] += v;
   }
   for (std::size_t e = 0; e < graph.edges.size(); ++e) {
@@ -194,12 +202,14 @@ std::vector<double> edge_dual_area(const TetVolume& volume, const EdgeGraph& gra
 }
 
 PruneResult prune_small_patches(const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
-                                const std::vector<double>& edge_area, double min_area_mm2, std::vector<EdgeCut>& cut) {
+                                const std::vector<double>& edge_area, double min_area_mm2,
+                                std::vector<EdgeCut>& cut) {
   PruneResult out;
   // Dense numbering of the additional edges, then patches over the tets.
   std::vector<std::uint32_t> index(cut.size(), kNone), edge_of;
   for (std::uint32_t e = 0; e < cut.size(); ++e)
-    if (cut[e] == EdgeCut::Additional) index[e] = static_cast<std::uint32_t>(edge_of.size()), edge_of.push_back(e);
+    if (cut[e] == EdgeCut::Additional)
+      index[e] = static_cast<std::uint32_t>(edge_of.size()), edge_of.push_back(e);
   out.edges = edge_of.size();
   if (edge_of.empty()) return out;
   UnionFind patches(edge_of.size());
@@ -207,8 +217,10 @@ PruneResult prune_small_patches(const std::vector<std::array<std::uint32_t, 6>>&
     std::uint32_t first = kNone;
     for (auto e : ids) {
       if (index[e] == kNone) continue;
-      if (first == kNone) first = index[e];
-      else patches.unite(first, index[e]);
+      if (first == kNone)
+        first = index[e];
+      else
+        patches.unite(first, index[e]);
     }
   }
   std::vector<std::int32_t> patch;
@@ -230,7 +242,8 @@ PruneResult prune_small_patches(const std::vector<std::array<std::uint32_t, 6>>&
   return out;
 }
 
-MergeResult merge_floating_pieces(const TetVolume& volume, const EdgeGraph& graph, std::vector<EdgeCut>& cut) {
+MergeResult merge_floating_pieces(const TetVolume& volume, const EdgeGraph& graph,
+                                  std::vector<EdgeCut>& cut) {
   MergeResult out;
   const auto nv = volume.points.size();
   UnionFind uf(nv);
@@ -289,9 +302,9 @@ MergeResult merge_floating_pieces(const TetVolume& volume, const EdgeGraph& grap
 }
 
 GrowthResult grow_balls(const TetVolume& volume, const EdgeGraph& graph,
-                        const std::vector<std::array<std::uint32_t, 6>>& tet_edges, std::span<const double> priority,
-                        const std::vector<std::int32_t>& point_piece, const std::vector<std::uint8_t>& grow,
-                        std::vector<EdgeCut>& cut) {
+                        const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
+                        std::span<const double> priority, const std::vector<std::int32_t>& point_piece,
+                        const std::vector<std::uint8_t>& grow, std::vector<EdgeCut>& cut) {
   const auto nv = volume.points.size();
   MOLDCELL_ASSERT(priority.size() == nv && point_piece.size() == nv && cut.size() == graph.edges.size());
   // Seed of each piece: its ∂H point of least distance, else (floating) its point of least distance.
@@ -325,7 +338,8 @@ Completion complete_cut_layout(const CutVolume& cv, std::span<const double> prio
   s.paper_edges = pruned.edges;
   s.paper_patches = pruned.patches;
   s.paper_area_mm2 = pruned.area_mm2;
-  for (double a : pruned.patch_area_mm2) s.patch_area_rel.push_back(object_area_mm2 > 0 ? a / object_area_mm2 : 0.0);
+  for (double a : pruned.patch_area_mm2)
+    s.patch_area_rel.push_back(object_area_mm2 > 0 ? a / object_area_mm2 : 0.0);
   s.pruned_edges = pruned.pruned_edges;
   s.pruned_patches = pruned.pruned_patches;
   s.pruned_area_mm2 = pruned.pruned_area_mm2;

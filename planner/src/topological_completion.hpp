@@ -42,7 +42,8 @@ struct PruneResult {
 /// Groups the Additional edges into patches (edges sharing a tet) and un-cuts each patch whose
 /// summed `edge_area` is below `min_area_mm2`.
 PruneResult prune_small_patches(const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
-                                const std::vector<double>& edge_area, double min_area_mm2, std::vector<EdgeCut>& cut);
+                                const std::vector<double>& edge_area, double min_area_mm2,
+                                std::vector<EdgeCut>& cut);
 
 struct MergeResult {
   std::size_t floating = 0, merged = 0, uncut_edges = 0, unmerged = 0;
@@ -59,9 +60,9 @@ struct GrowthResult {
 /// components of the points over uncut edges): cuts EdgeCut::Topological edges until the piece is
 /// acyclic. `priority` per point (the escape-path distance): the growth order.
 GrowthResult grow_balls(const TetVolume& volume, const EdgeGraph& graph,
-                        const std::vector<std::array<std::uint32_t, 6>>& tet_edges, std::span<const double> priority,
-                        const std::vector<std::int32_t>& point_piece, const std::vector<std::uint8_t>& grow,
-                        std::vector<EdgeCut>& cut);
+                        const std::vector<std::array<std::uint32_t, 6>>& tet_edges,
+                        std::span<const double> priority, const std::vector<std::int32_t>& point_piece,
+                        const std::vector<std::uint8_t>& grow, std::vector<EdgeCut>& cut);
 
 struct Completion {
   CompletionStats stats;

@@ -59,8 +59,8 @@ class SpacingFilter {
 
  private:
   static std::uint64_t key(std::int64_t x, std::int64_t y, std::int64_t z) {
-    return (static_cast<std::uint64_t>(x & 0x1FFFFF) << 42) | (static_cast<std::uint64_t>(y & 0x1FFFFF) << 21) |
-           static_cast<std::uint64_t>(z & 0x1FFFFF);
+    return (static_cast<std::uint64_t>(x & 0x1FFFFF) << 42) |
+           (static_cast<std::uint64_t>(y & 0x1FFFFF) << 21) | static_cast<std::uint64_t>(z & 0x1FFFFF);
   }
   double radius_;
   std::unordered_map<std::uint64_t, std::vector<Vec3>> cells_;
@@ -107,34 +107,36 @@ void layer_points(const core::Mesh& own, const SurfaceIndex& own_index, const co
     double spacing = 0;  ///< 0: dropped
   };
   std::vector<std::vector<Apex>> apices(n);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& range) {
-    std::optional<SurfaceIndex::Closest> near_other;  // the previous answer: faces in a chunk are mostly neighbours
-    for (std::size_t f = range.begin(); f != range.end(); ++f) {
-      const auto& t = own.triangles[f];
-      const Vec3 normal = core::normalized(core::triangle_normal(own, t)) * side;
-      if (core::norm(normal) == 0) continue;
-      const auto stack = layer_stack(face_mean_edge(own, static_cast<std::uint32_t>(f)), lattice_spacing,
-                                     params.layer_height_rel);
-      const Vec3 foot = (own.vertices[t[0]] + own.vertices[t[1]] + own.vertices[t[2]]) / 3.0;
-      const auto hit = own_index.first_hit(foot + normal * (1e-6 * stack[0].height), normal);
-      auto& mine = apices[f];
-      mine.resize(stack.size());
-      for (std::size_t k = 0; k < stack.size(); ++k) {
-        const auto [h, spacing] = stack[k];
-        if (hit && *hit < h + 1.2 * spacing) break;  // the surface itself comes back above the face
-        const Vec3 q = foot + normal * h;
-        // The foot is at distance h: the search starts there.
-        const auto near_own = own_index.closest(q, {foot, static_cast<std::uint32_t>(f)});
-        if (std::abs(side_distance(own, q, near_own)) < 0.7 * h) break;
-        // q is within h of `own`, so at least clearance - h from `other`.
-        if (clearance - h < 0.7 * spacing) {
-          near_other = near_other ? other_index.closest(q, *near_other) : other_index.closest(q);
-          if (std::abs(side_distance(other, q, *near_other)) < 0.7 * spacing) break;
+  tbb::parallel_for(
+      tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& range) {
+        std::optional<SurfaceIndex::Closest>
+            near_other;  // the previous answer: faces in a chunk are mostly neighbours
+        for (std::size_t f = range.begin(); f != range.end(); ++f) {
+          const auto& t = own.triangles[f];
+          const Vec3 normal = core::normalized(core::triangle_normal(own, t)) * side;
+          if (core::norm(normal) == 0) continue;
+          const auto stack = layer_stack(face_mean_edge(own, static_cast<std::uint32_t>(f)), lattice_spacing,
+                                         params.layer_height_rel);
+          const Vec3 foot = (own.vertices[t[0]] + own.vertices[t[1]] + own.vertices[t[2]]) / 3.0;
+          const auto hit = own_index.first_hit(foot + normal * (1e-6 * stack[0].height), normal);
+          auto& mine = apices[f];
+          mine.resize(stack.size());
+          for (std::size_t k = 0; k < stack.size(); ++k) {
+            const auto [h, spacing] = stack[k];
+            if (hit && *hit < h + 1.2 * spacing) break;  // the surface itself comes back above the face
+            const Vec3 q = foot + normal * h;
+            // The foot is at distance h: the search starts there.
+            const auto near_own = own_index.closest(q, {foot, static_cast<std::uint32_t>(f)});
+            if (std::abs(side_distance(own, q, near_own)) < 0.7 * h) break;
+            // q is within h of `own`, so at least clearance - h from `other`.
+            if (clearance - h < 0.7 * spacing) {
+              near_other = near_other ? other_index.closest(q, *near_other) : other_index.closest(q);
+              if (std::abs(side_distance(other, q, *near_other)) < 0.7 * spacing) break;
+            }
+            mine[k] = {q, spacing};
+          }
         }
-        mine[k] = {q, spacing};
-      }
-    }
-  });
+      });
   std::size_t layers = 0;
   double widest = 0;
   for (const auto& mine : apices) {
@@ -144,7 +146,8 @@ void layer_points(const core::Mesh& own, const SurfaceIndex& own_index, const co
   for (std::size_t k = 0; k < layers; ++k) {
     SpacingFilter filter(params.layer_spacing_rel * widest);
     for (const auto& mine : apices)
-      if (k < mine.size() && mine[k].spacing > 0 && filter.accept(mine[k].point, params.layer_spacing_rel * mine[k].spacing))
+      if (k < mine.size() && mine[k].spacing > 0 &&
+          filter.accept(mine[k].point, params.layer_spacing_rel * mine[k].spacing))
         out.push_back(mine[k].point);
   }
 }
@@ -344,7 +347,8 @@ int lattice_level(const VolumeSeedParams& params, double distance_mm) {
 }
 
 VolumeSeeds volume_seeds(const core::Mesh& object, const SurfaceIndex& object_index, const core::Mesh& hull,
-                         const SurfaceIndex& hull_index, double clearance_mm, const VolumeSeedParams& params) {
+                         const SurfaceIndex& hull_index, double clearance_mm,
+                         const VolumeSeedParams& params) {
   const Lattice lattice(object, object_index, hull, hull_index, params);
   VolumeSeeds seeds;
 

@@ -12,7 +12,10 @@ std::size_t read_number(std::string_view s, std::size_t pos, double& out) {
   if (end < s.size() && (s[end] == '-' || s[end] == '+')) ++end;
   bool digits = false, dot = false;
   while (end < s.size() && (std::isdigit(static_cast<unsigned char>(s[end])) || (s[end] == '.' && !dot))) {
-    if (s[end] == '.') dot = true; else digits = true;
+    if (s[end] == '.')
+      dot = true;
+    else
+      digits = true;
     ++end;
   }
   if (!digits) return 0;

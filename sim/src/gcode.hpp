@@ -11,8 +11,8 @@
 namespace moldcell::sim {
 
 struct Gcode {
-  char letter = 0;      ///< 'G', 'M' or 'T'
-  int code = -1;        ///< the command number
+  char letter = 0;         ///< 'G', 'M' or 'T'
+  int code = -1;           ///< the command number
   std::uint32_t seen = 0;  ///< bit i: parameter 'A'+i present
   std::array<double, 26> value{};
   std::string_view args;  ///< the text after the command word (M117/M118 messages)

@@ -29,7 +29,8 @@ double trapezoid_time_s(double length_mm, double entry_mm_s, double nominal_mm_s
     return (nominal_mm_s - v0) / a + (nominal_mm_s - v1) / a + (length_mm - accel_d - decel_d) / nominal_mm_s;
   }
   // No cruise: the ramps meet at the peak speed (never below max(v0, v1) for a feasible plan).
-  const double peak = std::sqrt(std::max((2 * a * length_mm + v0 * v0 + v1 * v1) / 2, std::max(v0, v1) * std::max(v0, v1)));
+  const double peak =
+      std::sqrt(std::max((2 * a * length_mm + v0 * v0 + v1 * v1) / 2, std::max(v0, v1) * std::max(v0, v1)));
   return (peak - v0) / a + (peak - v1) / a;
 }
 
@@ -58,10 +59,12 @@ bool Planner::push(const Axes& delta, double feed_mm_s) {
 
   // Acceleration by move kind, then limited per axis.
   const bool has_e = std::abs(delta[3]) > 1e-12;
-  double accel = !has_e ? limits_.travel_accel_mm_s2 : (xyz > 1e-9 ? limits_.print_accel_mm_s2 : limits_.retract_accel_mm_s2);
+  double accel = !has_e ? limits_.travel_accel_mm_s2
+                        : (xyz > 1e-9 ? limits_.print_accel_mm_s2 : limits_.retract_accel_mm_s2);
   for (int i = 0; i < 4; ++i) {
     const double axis = std::abs(delta[i]) / b.length_mm * accel;
-    if (axis > limits_.max_accel_mm_s2[i]) accel = limits_.max_accel_mm_s2[i] * b.length_mm / std::abs(delta[i]);
+    if (axis > limits_.max_accel_mm_s2[i])
+      accel = limits_.max_accel_mm_s2[i] * b.length_mm / std::abs(delta[i]);
   }
   b.accel_mm_s2 = accel;
 
@@ -138,7 +141,8 @@ void Planner::replan() {
     const Block& prev = blocks_[k - 1];
     Block& b = blocks_[k];
     if (prev.entry_mm_s < b.entry_mm_s)
-      b.entry_mm_s = std::min(b.entry_mm_s, allowable_speed(prev.accel_mm_s2, prev.entry_mm_s, prev.length_mm));
+      b.entry_mm_s =
+          std::min(b.entry_mm_s, allowable_speed(prev.accel_mm_s2, prev.entry_mm_s, prev.length_mm));
   }
 }
 
@@ -148,8 +152,8 @@ Block Planner::pop() {
   Block head = blocks_.front();
   blocks_.pop_front();
   head.exit_mm_s = blocks_.empty() ? kMinimumPlannerSpeed : blocks_.front().entry_mm_s;
-  head.duration_s = trapezoid_time_s(head.length_mm, head.entry_mm_s, head.nominal_mm_s, head.exit_mm_s,
-                                     head.accel_mm_s2);
+  head.duration_s =
+      trapezoid_time_s(head.length_mm, head.entry_mm_s, head.nominal_mm_s, head.exit_mm_s, head.accel_mm_s2);
   if (blocks_.empty()) {
     stopped();
   } else {
@@ -169,4 +173,3 @@ void Planner::stopped() {
 }
 
 }  // namespace moldcell::sim
-

@@ -39,8 +39,8 @@ Run run_cli(const std::string& args) {
   const auto out = dir / ("moldcell_cli_out_" + std::to_string(getpid()));
   const auto err = dir / ("moldcell_cli_err_" + std::to_string(getpid()));
   // `timeout` turns a hang into exit 124, which the checks below reject.
-  const std::string cmd = "timeout 300 " + std::string(MOLDCELL_BINARY) + " " + args + " >" + out.string() + " 2>" +
-                          err.string();
+  const std::string cmd =
+      "timeout 300 " + std::string(MOLDCELL_BINARY) + " " + args + " >" + out.string() + " 2>" + err.string();
   const int status = std::system(cmd.c_str());
   Run r;
   if (WIFEXITED(status)) r.exit_code = WEXITSTATUS(status);
@@ -51,7 +51,9 @@ Run run_cli(const std::string& args) {
   return r;
 }
 
-std::size_t lines(const std::string& s) { return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n')); }
+std::size_t lines(const std::string& s) {
+  return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n'));
+}
 
 struct Expectation {
   const char* file;
@@ -96,7 +98,8 @@ TEST_CASE("the expectation table covers the whole broken-file corpus", "[cli][co
   for (const auto& e : corpus) listed.insert(e.file);
   for (const char* dir : {"bad", "bad/real"})
     for (const auto& f : std::filesystem::directory_iterator(test::model(dir)))
-      if (f.is_regular_file()) CHECK(listed.count(std::string(dir) + "/" + f.path().filename().string()) == 1);
+      if (f.is_regular_file())
+        CHECK(listed.count(std::string(dir) + "/" + f.path().filename().string()) == 1);
 }
 
 TEST_CASE("inspect's verdict predicts what repair does", "[cli][corpus]") {
@@ -104,12 +107,14 @@ TEST_CASE("inspect's verdict predicts what repair does", "[cli][corpus]") {
   for (const auto& e : corpus) {
     INFO(e.file);
     const std::string verdict = e.verdict;
-    if (verdict == "ready to mold" || verdict == "repairable") CHECK((e.inspect_exit == 0 && e.repair_exit == 0));
+    if (verdict == "ready to mold" || verdict == "repairable")
+      CHECK((e.inspect_exit == 0 && e.repair_exit == 0));
     if (verdict == "rejected" || verdict.empty()) CHECK((e.inspect_exit == 2 && e.repair_exit == 2));
   }
 }
 
-TEST_CASE("inspect on every broken file: a report or one line on stderr, the right exit code", "[cli][corpus]") {
+TEST_CASE("inspect on every broken file: a report or one line on stderr, the right exit code",
+          "[cli][corpus]") {
   for (const auto& e : corpus) {
     INFO(e.file);
     const auto r = run_cli("inspect " + test::model(e.file).string());
@@ -127,7 +132,8 @@ TEST_CASE("inspect on every broken file: a report or one line on stderr, the rig
 }
 
 TEST_CASE("repair on every broken file: a valid solid, or one line saying why not", "[cli][corpus]") {
-  const auto out = std::filesystem::temp_directory_path() / ("moldcell_repaired_" + std::to_string(getpid()) + ".stl");
+  const auto out =
+      std::filesystem::temp_directory_path() / ("moldcell_repaired_" + std::to_string(getpid()) + ".stl");
   for (const auto& e : corpus) {
     INFO(e.file);
     std::filesystem::remove(out);
@@ -155,8 +161,9 @@ TEST_CASE("usage errors and missing files exit 2 with one line", "[cli]") {
   CHECK(lines(missing.err) == 1);
   const auto unknown = run_cli("inspekt x.stl");
   CHECK(unknown.exit_code == 2);
-  const auto bad_config = run_cli("repair " + test::model("bad/open_hole.stl").string() + " /tmp/x.stl --config " +
-                                  std::string(MOLDCELL_SOURCE_DIR) + "/configs/printers/prusa_mk3s.json");
+  const auto bad_config =
+      run_cli("repair " + test::model("bad/open_hole.stl").string() + " /tmp/x.stl --config " +
+              std::string(MOLDCELL_SOURCE_DIR) + "/configs/printers/prusa_mk3s.json");
   CHECK(bad_config.exit_code == 2);
   CHECK_THAT(bad_config.err, Catch::Contains("unknown keys"));
   CHECK(lines(bad_config.err) == 1);

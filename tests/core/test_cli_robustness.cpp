@@ -58,7 +58,9 @@ Run run_cli(const std::string& args, const std::string& prefix = "", int timeout
 
 /// Whether this build has the subcommand: a narrower MOLDCELL_MODULES (the sanitizer stage builds
 /// core alone) leaves out those of the missing modules, and their cases are skipped.
-bool built(const std::string& command) { return run_cli(command + " --help").exit_code == 0; }
+bool built(const std::string& command) {
+  return run_cli(command + " --help").exit_code == 0;
+}
 
 /// Starts `moldcell ARGS...` with stdout on a pipe; returns its pid and the read end.
 std::pair<pid_t, int> spawn(std::vector<std::string> args) {

@@ -11,7 +11,8 @@
 using namespace moldcell;
 
 TEST_CASE("defaults apply and values overlay them", "[config]") {
-  auto p = core::read_config<core::PrinterProfile>(nlohmann::json{{"bed_x_mm", 300}, {"name", "Big"}}, "test.json");
+  auto p = core::read_config<core::PrinterProfile>(nlohmann::json{{"bed_x_mm", 300}, {"name", "Big"}},
+                                                   "test.json");
   REQUIRE(p);
   CHECK(p->bed_x_mm == 300);
   CHECK(p->name == "Big");
@@ -20,7 +21,8 @@ TEST_CASE("defaults apply and values overlay them", "[config]") {
 
 TEST_CASE("every unknown key is named, with bound and type errors, in one message", "[config]") {
   auto p = core::read_config<core::PrinterProfile>(
-      nlohmann::json{{"bed_x_mmm", 1}, {"nozle", 0.4}, {"bed_y_mm", -5}, {"baud", "fast"}, {"firmware", "klipper"}},
+      nlohmann::json{
+          {"bed_x_mmm", 1}, {"nozle", 0.4}, {"bed_y_mm", -5}, {"baud", "fast"}, {"firmware", "klipper"}},
       "printer.json");
   REQUIRE_FALSE(p);
   CHECK(p.error().code == core::ErrorCode::Config);
@@ -69,8 +71,10 @@ TEST_CASE("every shipped printer, material and repair config loads", "[config]")
     INFO(e.path());
     auto m = core::load_material_profile(e.path());
     REQUIRE(m);
-    if (std::holds_alternative<core::FilamentProfile>(*m)) ++filaments;
-    else ++casting;
+    if (std::holds_alternative<core::FilamentProfile>(*m))
+      ++filaments;
+    else
+      ++casting;
   }
   CHECK(printers >= 3);
   CHECK(filaments >= 2);

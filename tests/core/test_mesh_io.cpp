@@ -29,7 +29,8 @@ core::Result<core::ReadMeshResult> read_text(const std::string& s) {
 }
 
 std::filesystem::path temp_path(const std::string& name) {
-  return std::filesystem::temp_directory_path() / ("moldcell_test_" + std::to_string(::getpid()) + "_" + name);
+  return std::filesystem::temp_directory_path() /
+         ("moldcell_test_" + std::to_string(::getpid()) + "_" + name);
 }
 
 }  // namespace
@@ -72,7 +73,9 @@ TEST_CASE("OBJ index out of range is a parse error, not an out-of-bounds read", 
 }
 
 TEST_CASE("OFF with comments and colours", "[io]") {
-  auto r = read_text("OFF\n# a tetrahedron\n4 4 6\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1 255 0 0\n3 0 1 3\n3 1 2 3\n3 0 3 2\n");
+  auto r = read_text(
+      "OFF\n# a tetrahedron\n4 4 6\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1 255 0 0\n3 0 1 3\n3 1 2 3\n3 0 3 "
+      "2\n");
   REQUIRE(r);
   CHECK(r->format == core::MeshFormat::Off);
   CHECK(r->mesh.triangles.size() == 4);
@@ -264,7 +267,8 @@ TEST_CASE("gzip-compressed files are inflated", "[io]") {
   // A corrupt stream is an error, not a crash.
   gz[gz.size() / 2] = static_cast<Bytef>(gz[gz.size() / 2] ^ 0xFF);
   gz.resize(gz.size() - 10);
-  auto bad = core::read_mesh_from_memory(std::span<const std::byte>(reinterpret_cast<const std::byte*>(gz.data()), gz.size()), "bad.gz");
+  auto bad = core::read_mesh_from_memory(
+      std::span<const std::byte>(reinterpret_cast<const std::byte*>(gz.data()), gz.size()), "bad.gz");
   REQUIRE_FALSE(bad);
   CHECK(bad.error().code == core::ErrorCode::Parse);
 }

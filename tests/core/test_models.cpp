@@ -20,7 +20,8 @@ nlohmann::json manifest() {
   return nlohmann::json::parse(in);
 }
 
-void check_against(const std::filesystem::path& file, const nlohmann::json& expected, bool self_intersections) {
+void check_against(const std::filesystem::path& file, const nlohmann::json& expected,
+                   bool self_intersections) {
   INFO(file.string());
   auto read = core::read_mesh(file);
   REQUIRE(read);
@@ -56,7 +57,8 @@ TEST_CASE("real STL models match the manifest", "[models]") {
   }
 }
 
-TEST_CASE("real models in their original formats (OBJ, OFF, PLY strips, PLY.gz) match the manifest", "[models]") {
+TEST_CASE("real models in their original formats (OBJ, OFF, PLY strips, PLY.gz) match the manifest",
+          "[models]") {
   const auto m = manifest();
   for (const auto& [name, entry] : m["real"].items()) {
     check_against(test::model(entry["original_file"].get<std::string>()), entry["original"], false);
@@ -71,8 +73,9 @@ TEST_CASE("procedural models match the manifest", "[models]") {
 }
 
 TEST_CASE("verdicts of the clean models", "[models]") {
-  for (const char* f : {"real/stl/bunny.stl", "real/stl/kitten.stl", "real/stl/eight.stl", "procedural/torus.stl",
-                        "procedural/linked_tori_hopf.stl", "procedural/trefoil_knot_tube.stl"}) {
+  for (const char* f :
+       {"real/stl/bunny.stl", "real/stl/kitten.stl", "real/stl/eight.stl", "procedural/torus.stl",
+        "procedural/linked_tori_hopf.stl", "procedural/trefoil_knot_tube.stl"}) {
     INFO(f);
     auto read = core::read_mesh(test::model(f));
     REQUIRE(read);

@@ -13,8 +13,12 @@
 
 namespace moldcell::test {
 
-inline std::filesystem::path models_dir() { return MOLDCELL_MODELS_DIR; }
-inline std::filesystem::path model(const std::string& rel) { return models_dir() / rel; }
+inline std::filesystem::path models_dir() {
+  return MOLDCELL_MODELS_DIR;
+}
+inline std::filesystem::path model(const std::string& rel) {
+  return models_dir() / rel;
+}
 
 /// A fresh folder under the system's temporary folder, named `prefix` and the pid, removed at the end.
 struct TempDir {

@@ -39,11 +39,11 @@ TEST_CASE("common printer boards are recognised by VID:PID", "[discovery]") {
     const char* board_word;
     const char* link;
   };
-  const Case cases[] = {
-      {0x1a86, 0x7523, "CH340", "bridge"},  {0x2c99, 0x0002, "Einsy", "bridge"}, {0x2c99, 0x000c, "Buddy", "native"},
-      {0x0483, 0x5740, "STM32", "native"},  {0x0403, 0x6001, "FT232R", "bridge"}, {0x10c4, 0xea60, "CP210x", "bridge"},
-      {0x2341, 0x0042, "Mega 2560", "bridge"}, {0x2341, 0x003e, "Due", "native"}, {0x2e8a, 0x000a, "RP2040", "native"},
-      {0x0483, 0xdf11, "DFU", "bootloader"}};
+  const Case cases[] = {{0x1a86, 0x7523, "CH340", "bridge"},     {0x2c99, 0x0002, "Einsy", "bridge"},
+                        {0x2c99, 0x000c, "Buddy", "native"},     {0x0483, 0x5740, "STM32", "native"},
+                        {0x0403, 0x6001, "FT232R", "bridge"},    {0x10c4, 0xea60, "CP210x", "bridge"},
+                        {0x2341, 0x0042, "Mega 2560", "bridge"}, {0x2341, 0x003e, "Due", "native"},
+                        {0x2e8a, 0x000a, "RP2040", "native"},    {0x0483, 0xdf11, "DFU", "bootloader"}};
   for (const auto& c : cases) {
     INFO(format_vid_pid(c.vid, c.pid));
     const BoardEntry* e = table.match(c.vid, c.pid);
@@ -132,7 +132,8 @@ TEST_CASE("USB listing and hot-plug either work or say why not", "[discovery]") 
     if (e.kind == UsbEvent::Kind::Arrived) ++arrivals;
   });
   if (!watcher) {
-    CHECK((watcher.error().code == core::ErrorCode::Unsupported || watcher.error().code == core::ErrorCode::Device));
+    CHECK((watcher.error().code == core::ErrorCode::Unsupported ||
+           watcher.error().code == core::ErrorCode::Device));
     CHECK(!watcher.error().message.empty());
   } else {
     watcher->reset();  // stopping must join the event thread promptly

@@ -76,7 +76,8 @@ TEST_CASE("errors are classified as the reference table says", "[devices][parse]
   CHECK(cls("Error:MINTEMP triggered, system stopped! Heater_ID: E0") == ErrorClass::Fatal);
   CHECK(cls("fatal: heater decoupled") == ErrorClass::Fatal);
   CHECK(cls("!! Lost communication with MCU 'mcu'") == ErrorClass::Fatal);
-  CHECK(cls("Error:Printer stopped due to errors. Fix the error and use M999 to restart.") == ErrorClass::Stopped);
+  CHECK(cls("Error:Printer stopped due to errors. Fix the error and use M999 to restart.") ==
+        ErrorClass::Stopped);
   CHECK(cls("Error:something new") == ErrorClass::Unknown);
 }
 
@@ -114,8 +115,10 @@ TEST_CASE("line hygiene: NULs, CR, Latin-1, glued oks (F26)", "[devices][parse]"
   CHECK(split_glued("okecho:busy: processing") == std::vector<std::string>{"ok", "echo:busy: processing"});
   CHECK(split_glued("echo:SD card ok") == std::vector<std::string>{"echo:SD card ok"});
   CHECK(split_glued("echo:look") == std::vector<std::string>{"echo:look"});
-  CHECK(split_glued("T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0ok") == std::vector<std::string>{"T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0", "ok"});
-  CHECK(split_glued("T:20.0 /0.0 B@:0ok N12 P0 B3") == std::vector<std::string>{"T:20.0 /0.0 B@:0", "ok N12 P0 B3"});
+  CHECK(split_glued("T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0ok") ==
+        std::vector<std::string>{"T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0", "ok"});
+  CHECK(split_glued("T:20.0 /0.0 B@:0ok N12 P0 B3") ==
+        std::vector<std::string>{"T:20.0 /0.0 B@:0", "ok N12 P0 B3"});
   CHECK(split_glued("ok N12 P1 B3") == std::vector<std::string>{"ok N12 P1 B3"});
 }
 

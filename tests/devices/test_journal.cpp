@@ -21,7 +21,8 @@ using moldcell::test::TempDir;
 
 namespace {
 
-JournalJob job(const std::string& name, int position, std::size_t count = 1000, const std::string& digest = "d1") {
+JournalJob job(const std::string& name, int position, std::size_t count = 1000,
+               const std::string& digest = "d1") {
   JournalJob j;
   j.name = name;
   j.gcode = name + ".gcode";
@@ -77,8 +78,9 @@ TEST_CASE("host lines are kept above the last acknowledgement, and a new stream 
   CHECK(own->empty());
 }
 
-TEST_CASE("cancel requests are durable, readable while a controller holds the journal, and only for live jobs",
-          "[journal]") {
+TEST_CASE(
+    "cancel requests are durable, readable while a controller holds the journal, and only for live jobs",
+    "[journal]") {
   TempDir dir("moldcell-journal");
   const auto path = dir.path / "j.sqlite";
   auto journal = Journal::open(path);

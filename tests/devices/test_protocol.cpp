@@ -5,8 +5,8 @@
 #include <string>
 #include <vector>
 
-#include <catch2/catch.hpp>
 #include <fmt/format.h>
+#include <catch2/catch.hpp>
 
 #include <moldcell/devices/marlin_protocol.hpp>
 
@@ -121,7 +121,7 @@ TEST_CASE("ADVANCED_OK: send-ahead bounded by B, BUFSIZE-1 and the RX bytes", "[
   std::size_t bytes = 0;
   for (auto& l : first) bytes += l.size();
   CHECK(bytes <= 127);
-  s.rx("ok N1 P14 B1");  // the queue filled up: one free slot
+  s.rx("ok N1 P14 B1");          // the queue filled up: one free slot
   CHECK(s.flush().size() == 0);  // lines 2, 3 are still out and B=1
   s.rx("ok N3 P14 B3");
   CHECK(s.acked == s.acked_range(0, 3));
@@ -135,7 +135,8 @@ TEST_CASE("ADVANCED_OK: send-ahead bounded by B, BUFSIZE-1 and the RX bytes", "[
   SECTION("long lines: the byte bound wins over B") {
     Script l(q);
     l.connect(true);
-    for (int i = 0; i < 5; ++i) l.p.enqueue("G1 X100.12345 Y100.12345 Z0.30000 E1234.12345 F1234.5678 ; padded", i);
+    for (int i = 0; i < 5; ++i)
+      l.p.enqueue("G1 X100.12345 Y100.12345 Z0.30000 E1234.12345 F1234.5678 ; padded", i);
     CHECK(l.flush().size() == 1);  // two 75-byte lines exceed 127 bytes
   }
 }
@@ -452,7 +453,8 @@ TEST_CASE("F6: the same Resend repeated is one request", "[devices][protocol][di
   CHECK(s.p.stats().resends_ignored == 2);
 }
 
-TEST_CASE("F8: a resend older than the history aborts a print, is ignored idle", "[devices][protocol][resend]") {
+TEST_CASE("F8: a resend older than the history aborts a print, is ignored idle",
+          "[devices][protocol][resend]") {
   ProtocolParams q;
   q.history_lines = 16;
   for (bool printing : {true, false}) {
@@ -472,7 +474,8 @@ TEST_CASE("F8: a resend older than the history aborts a print, is ignored idle",
   }
 }
 
-TEST_CASE("F21: a resend for line 1 just before `start` is a reset, not a lost history", "[devices][protocol][resend]") {
+TEST_CASE("F21: a resend for line 1 just before `start` is a reset, not a lost history",
+          "[devices][protocol][resend]") {
   ProtocolParams q;
   q.history_lines = 16;
   Script s(q);
@@ -493,7 +496,8 @@ TEST_CASE("F21: a resend for line 1 just before `start` is a reset, not a lost h
   CHECK(s.resets == 1);
 }
 
-TEST_CASE("F9: resend of the never-sent line, or of line 1 after a reset, is ignored", "[devices][protocol][resend]") {
+TEST_CASE("F9: resend of the never-sent line, or of line 1 after a reset, is ignored",
+          "[devices][protocol][resend]") {
   Script s;
   s.connect(false);
   s.rx("Resend: 1");  // current line is 1: never sent
@@ -545,7 +549,8 @@ TEST_CASE("F11/F12: a lost ok is recovered with a numbered M105", "[devices][pro
   CHECK(s.wire.back().line == 3);
 }
 
-TEST_CASE("without temperature reports the ok timeout has no interval floor", "[devices][protocol][timeout]") {
+TEST_CASE("without temperature reports the ok timeout has no interval floor",
+          "[devices][protocol][timeout]") {
   ProtocolParams q = fast_timeouts();
   q.comm_timeout_s = 0.3;  // reports off (interval 0): 0.3 s, not interval + 1 s
   Script s(ping_pong(q));

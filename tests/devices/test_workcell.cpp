@@ -72,7 +72,8 @@ TEST_CASE("G-code requirements come from the header comments and the extruding m
   CHECK(r.part_extents.max.z == Approx(0.4));
   CHECK(r.motion_extents.max.x == Approx(250));
 
-  const auto cura = analyze_gcode(";FLAVOR:Marlin\n;EXTRUDER_TRAIN.0.NOZZLE.DIAMETER:0.4\n;MATERIAL:PLA\nG0 X1 Y1\n");
+  const auto cura =
+      analyze_gcode(";FLAVOR:Marlin\n;EXTRUDER_TRAIN.0.NOZZLE.DIAMETER:0.4\n;MATERIAL:PLA\nG0 X1 Y1\n");
   CHECK(cura.nozzle_diameter_mm == Approx(0.4));
   CHECK(cura.material == "PLA");
   CHECK(cura.part_extents.empty());
@@ -101,7 +102,8 @@ TEST_CASE("a printer fits a job when bed, nozzle and material all match", "[work
 
 TEST_CASE("the queue gives each printer the first queued job that fits it, once", "[workcell]") {
   Workcell cell;
-  cell.printers = {printer("small", 120, 0.4, "PLA"), printer("big", 300, 0.4, "PLA"), printer("petg", 300, 0.4, "PETG")};
+  cell.printers = {printer("small", 120, 0.4, "PLA"), printer("big", 300, 0.4, "PLA"),
+                   printer("petg", 300, 0.4, "PETG")};
   cell.jobs = {job("large", 200, 0.4, "PLA"), job("tiny", 50, 0.4, "PLA"), job("huge", 400, 0.4, "PLA"),
                job("tiny2", 50, 0.4, "PLA"), job("p", 50, 0.4, "PETG")};
   const auto plan = plan_fits(cell);
@@ -125,7 +127,8 @@ TEST_CASE("the queue gives each printer the first queued job that fits it, once"
 
 TEST_CASE("concurrent printers never take the same job", "[workcell]") {
   Workcell cell;
-  for (int p = 0; p < 6; ++p) cell.printers.push_back(printer(std::string("p").append(std::to_string(p)), 200, 0.4, "PLA"));
+  for (int p = 0; p < 6; ++p)
+    cell.printers.push_back(printer(std::string("p").append(std::to_string(p)), 200, 0.4, "PLA"));
   std::vector<std::size_t> ids;
   for (int j = 0; j < 600; ++j) {
     cell.jobs.push_back(job(std::string("j").append(std::to_string(j)), 50, 0.4, "PLA"));
@@ -152,7 +155,8 @@ TEST_CASE("concurrent printers never take the same job", "[workcell]") {
 TEST_CASE("a workcell file loads printers, profiles, jobs and copies", "[workcell]") {
   TempDir dir("moldcell-workcell");
   dir.write("small.json", R"({"name": "Small", "bed_x_mm": 120, "bed_y_mm": 120, "max_z_mm": 120})");
-  dir.write("part.gcode", "; filament_type = PLA\nG28\nG1 X10 Y10 Z0.2 F3000\nG1 X60 Y10 E2\nG1 X60 Y60 E4\n");
+  dir.write("part.gcode",
+            "; filament_type = PLA\nG28\nG1 X10 Y10 Z0.2 F3000\nG1 X60 Y10 E2\nG1 X60 Y60 E4\n");
   const auto file = dir.write("cell.json", R"({
     "name": "bench",
     "printers": [

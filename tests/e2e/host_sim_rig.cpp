@@ -13,8 +13,8 @@ namespace moldcell::e2e {
 
 devices::GcodeCommands make_program(std::size_t n, bool heat) {
   std::string text;
-  std::vector<std::string> head = {"M140 S60", "M104 S205", "M190 S60", "M109 S205", "G28", "G90", "M83",
-                                   "G1 Z0.3 F600"};
+  std::vector<std::string> head = {"M140 S60", "M104 S205", "M190 S60", "M109 S205",
+                                   "G28",      "G90",       "M83",      "G1 Z0.3 F600"};
   if (!heat) head = {"G28", "G90", "M83", "G1 Z0.3 F600"};
   devices::GcodeCommands p;
   for (auto& h : head) {
@@ -33,14 +33,16 @@ devices::GcodeCommands make_program(std::size_t n, bool heat) {
       p.commands.push_back(fmt::format("G1 Z{:.2f} F600", z));
     } else {
       if (heat)
-        p.commands.push_back(fmt::format("G1 X{:.3f} Y{:.3f} E{:.5f}", x, y, 0.01 + 0.0001 * static_cast<double>(i % 97)));
+        p.commands.push_back(
+            fmt::format("G1 X{:.3f} Y{:.3f} E{:.5f}", x, y, 0.01 + 0.0001 * static_cast<double>(i % 97)));
       else  // cold: travel moves of the same length, no extrusion
         p.commands.push_back(fmt::format("G1 X{:.3f} Y{:.3f} F{}", x, y, 3000 + 100 * (i % 60)));
     }
     ++i;
   }
   p.source_lines.resize(p.commands.size());
-  for (std::size_t k = 0; k < p.source_lines.size(); ++k) p.source_lines[k] = static_cast<std::uint32_t>(k + 1);
+  for (std::size_t k = 0; k < p.source_lines.size(); ++k)
+    p.source_lines[k] = static_cast<std::uint32_t>(k + 1);
   return p;
 }
 

@@ -12,9 +12,9 @@
 
 namespace moldcell::e2e {
 
-/// `n` commands: heat up (when `heat`; else travel moves only, no extrusion), home, then moves on a square spiral inside a 200 mm bed with
-/// 25-30-byte payloads (the reference's realistic line length). No M105/M110/M115/M155/M113/M73,
-/// so the host's own commands can be filtered out of the record.
+/// `n` commands: heat up (when `heat`; else travel moves only, no extrusion), home, then moves on a square
+/// spiral inside a 200 mm bed with 25-30-byte payloads (the reference's realistic line length). No
+/// M105/M110/M115/M155/M113/M73, so the host's own commands can be filtered out of the record.
 devices::GcodeCommands make_program(std::size_t n, bool heat = true);
 
 /// The host's own commands (M110, M115, M155, M113, M105, M73), which no job here contains.
@@ -24,7 +24,7 @@ bool host_command(const std::string& c);
 std::vector<std::string> job_commands(const sim::PrintRecord& record);
 
 struct RigOptions {
-  std::string faults;             ///< sim fault spec
+  std::string faults;  ///< sim fault spec
   bool advanced_ok = true;
   /// Host: more than one line in flight (ADVANCED_OK, or character counting without it).
   bool send_ahead = true;
@@ -33,12 +33,12 @@ struct RigOptions {
   /// Simulated seconds per wall second: fast enough that motion never limits an unpaced test.
   double time_scale = 20000;
   sim::Dialect dialect{};
-  double comm_timeout_s = 1;      ///< host ok timeout (short: the sim does not sleep)
+  double comm_timeout_s = 1;  ///< host ok timeout (short: the sim does not sleep)
   double busy_timeout_s = 0.5;
   /// Host: how long the handshake lets late oks of earlier hellos arrive (the unpaced simulator
   /// answers in microseconds).
   double hello_settle_s = 0.05;
-  bool use_link = false;          ///< connect through SimParams::link_path (disconnect tests)
+  bool use_link = false;  ///< connect through SimParams::link_path (disconnect tests)
   std::uint64_t seed = 7;
   int rx_buffer_bytes = 128;
   int command_buffer_lines = 4;

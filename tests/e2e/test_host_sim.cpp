@@ -13,8 +13,8 @@
 #include <functional>
 #include <thread>
 
-#include <catch2/catch.hpp>
 #include <fmt/format.h>
+#include <catch2/catch.hpp>
 
 #include <moldcell/devices/preflight.hpp>
 
@@ -166,8 +166,9 @@ std::vector<FaultCase> fault_table() {
                }});
   t.push_back({"F2 F3 lost lines, character counting", char_counting(with_faults("drop_line=0.005")), 3000,
                [](R r, S) { CHECK(r.stats.resends_requested > 0); }});
-  t.push_back({"F11 F12 lost oks, character counting", quick_timeouts(char_counting(with_faults("lost_ok=0.002"))),
-               3000, [](R, S s) { CHECK(injected(s, "lost_ok") > 0); }});
+  t.push_back({"F11 F12 lost oks, character counting",
+               quick_timeouts(char_counting(with_faults("lost_ok=0.002"))), 3000,
+               [](R, S s) { CHECK(injected(s, "lost_ok") > 0); }});
   t.push_back({"F2 F3 lost lines with lines in flight", with_faults("drop_line=0.005"), 3000,
                [](R r, S) { CHECK(r.stats.resends_requested > 0); }});
   // Ping-pong: each loss costs an ok timeout (nothing follows the lost line).
@@ -406,9 +407,10 @@ TEST_CASE("F22: reset on open and a bootloader that eats the first hellos", "[e2
   o.time_scale = 1;  // the bootloader window is wall time here
   o.busy_timeout_s = 3;
   auto rig = start_rig(o);
-  REQUIRE(rig);  // the handshake got through the 1.5 s of discarded hellos
+  REQUIRE(rig);           // the handshake got through the 1.5 s of discarded hellos
   GcodeCommands program;  // a few short moves: at 1x they take real time
-  for (int i = 0; i < 30; ++i) program.commands.push_back(fmt::format("G1 X{} Y{} F12000", 10 + i % 5, 10 + i % 7));
+  for (int i = 0; i < 30; ++i)
+    program.commands.push_back(fmt::format("G1 X{} Y{} F12000", 10 + i % 5, 10 + i % 7));
   program.source_lines.assign(program.commands.size(), 1);
   AckLog log;
   JobResult r = (*rig)->host->stream(job_of(program), log);
@@ -533,7 +535,8 @@ TEST_CASE("F31: pause parks and resume returns, the job stays exact", "[e2e][pau
   CHECK(std::equal(record.begin() + k + extra, record.end(), program.commands.begin() + k));
   const std::vector<std::string> scripts(record.begin() + k, record.begin() + k + extra);
   CHECK(std::find(scripts.begin(), scripts.end(), "G91") != scripts.end());
-  CHECK(std::any_of(scripts.begin(), scripts.end(), [](const std::string& c) { return c.rfind("G92 E", 0) == 0 || c == "M83"; }));
+  CHECK(std::any_of(scripts.begin(), scripts.end(),
+                    [](const std::string& c) { return c.rfind("G92 E", 0) == 0 || c == "M83"; }));
 }
 
 TEST_CASE("F31: cancel turns heaters off and parks", "[e2e][pause]") {
@@ -562,13 +565,16 @@ TEST_CASE("F31: cancel turns heaters off and parks", "[e2e][pause]") {
   CHECK(st.bed_target_c == 0);
 }
 
-TEST_CASE("F35 soak: 200,000 lines with mixed faults, zero lost, duplicated or reordered", "[e2e][soak][slow]") {
+TEST_CASE("F35 soak: 200,000 lines with mixed faults, zero lost, duplicated or reordered",
+          "[e2e][soak][slow]") {
   RigOptions o;
-  o.faults = "corrupt=0.00002,drop_line=0.0003,lost_ok=0.0003,resend=0.0002,wait=0.0005,glue=0.0005,noise=0.0005,"
-             "rx_overflow=0.000005,stall@50000:1,stall@150000:1";
+  o.faults =
+      "corrupt=0.00002,drop_line=0.0003,lost_ok=0.0003,resend=0.0002,wait=0.0005,glue=0.0005,noise=0.0005,"
+      "rx_overflow=0.000005,stall@50000:1,stall@150000:1";
   o.comm_timeout_s = 1;
   auto r = print_exactly(o, 200000);
   CHECK(r.stats.resends_requested > 50);
-  WARN(fmt::format("soak: {} lines sent, {} resends ({} collapsed), {} timeouts, {:.1f} s", r.stats.lines_sent,
-                   r.stats.resends_requested, r.stats.resends_ignored, r.stats.timeouts, r.elapsed_s));
+  WARN(fmt::format("soak: {} lines sent, {} resends ({} collapsed), {} timeouts, {:.1f} s",
+                   r.stats.lines_sent, r.stats.resends_requested, r.stats.resends_ignored, r.stats.timeouts,
+                   r.elapsed_s));
 }

@@ -45,7 +45,8 @@ struct LiveCell {
     dir.write("part.gcode", gcode);
     dir.write("printer.json", R"({"name": "Sim 200", "bed_x_mm": 200, "bed_y_mm": 200, "max_z_mm": 200,
       "baud": 250000, "rx_buffer_bytes": 256, "command_buffer_lines": 8})");
-    nlohmann::json file{{"name", "live"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
+    nlohmann::json file{
+        {"name", "live"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
     for (const auto& spec : printers) {
       sim::SimParams sp;
       sp.printer.bed_x_mm = sp.printer.bed_y_mm = sp.printer.max_z_mm = 200;
@@ -69,13 +70,16 @@ struct LiveCell {
                                   {"material", "PLA"}});
     }
     for (const auto& [job, printer] : jobs)
-      file["jobs"].push_back({{"name", job}, {"gcode", "part.gcode"}, {"material", "PLA"}, {"printer", printer}});
+      file["jobs"].push_back(
+          {{"name", job}, {"gcode", "part.gcode"}, {"material", "PLA"}, {"printer", printer}});
     auto loaded = devices::load_workcell(dir.write("cell.json", file.dump(2)));
     REQUIRE(loaded);
     cell = std::move(*loaded);
   }
 
-  std::vector<std::string> record(std::size_t printer) const { return e2e::job_commands(sims[printer]->record()); }
+  std::vector<std::string> record(std::size_t printer) const {
+    return e2e::job_commands(sims[printer]->record());
+  }
 
   devices::JournalJob job(const std::string& name) const {
     auto status = devices::read_workcell_status(cell.journal_path, 0);
@@ -101,13 +105,16 @@ devices::WorkcellRunParams quick_params() {
   return p;
 }
 
-bool starts(const std::string& s, const std::string& prefix) { return s.rfind(prefix, 0) == 0; }
+bool starts(const std::string& s, const std::string& prefix) {
+  return s.rfind(prefix, 0) == 0;
+}
 
 }  // namespace
 
-TEST_CASE("workcell cancel: a running job is parked with its heaters off, the journal says cancelled, and no "
-          "later run prints it again",
-          "[e2e][workcell]") {
+TEST_CASE(
+    "workcell cancel: a running job is parked with its heaters off, the journal says cancelled, and no "
+    "later run prints it again",
+    "[e2e][workcell]") {
   LiveCell live({{"p1", ""}, {"p2", ""}}, {{"a", "p1"}, {"b", "p2"}, {"c", "p1"}});
   const std::size_t n = live.program.commands.size();
   {
@@ -145,13 +152,16 @@ TEST_CASE("workcell cancel: a running job is parked with its heaters off, the jo
   // cancel script: heaters and fan off, lift, park, motors off.
   const auto rec = live.record(0);
   REQUIRE(rec.size() > a.next_index);
-  CHECK(std::equal(rec.begin(), rec.begin() + static_cast<long>(a.next_index), live.program.commands.begin()));
+  CHECK(
+      std::equal(rec.begin(), rec.begin() + static_cast<long>(a.next_index), live.program.commands.begin()));
   const std::vector<std::string> tail(rec.begin() + static_cast<long>(a.next_index), rec.end());
   CHECK(std::find(tail.begin(), tail.end(), "M104 S0") != tail.end());
   CHECK(std::find(tail.begin(), tail.end(), "M140 S0") != tail.end());
   CHECK(std::find(tail.begin(), tail.end(), "M107") != tail.end());
   CHECK(tail.back() == "M84");
-  CHECK(std::none_of(tail.begin(), tail.end(), [](const std::string& c) { return starts(c, "G1 X") && c.find('E') != std::string::npos; }));
+  CHECK(std::none_of(tail.begin(), tail.end(), [](const std::string& c) {
+    return starts(c, "G1 X") && c.find('E') != std::string::npos;
+  }));
   const auto st = live.sims[0]->status();
   CHECK(st.hotend_target_c == 0);
   CHECK(st.bed_target_c == 0);
@@ -178,9 +188,10 @@ TEST_CASE("workcell cancel: a running job is parked with its heaters off, the jo
   CHECK(live.record(0) == rec);
 }
 
-TEST_CASE("a workcell printer that disconnects mid-job is found again and probed: a self-powered board resumes "
-          "exactly, a USB-powered one that rebooted is stopped safely",
-          "[e2e][workcell][fault]") {
+TEST_CASE(
+    "a workcell printer that disconnects mid-job is found again and probed: a self-powered board resumes "
+    "exactly, a USB-powered one that rebooted is stopped safely",
+    "[e2e][workcell][fault]") {
   const std::string away = fmt::format("disconnect@1000:{}", 0.3 * kTimeScale);  // 0.3 s away on the wall
   LiveCell live({{"own_psu", away, /*usb_powered=*/false}, {"usb_bus", away, /*usb_powered=*/true}},
                 {{"a", "own_psu"}, {"b", "usb_bus"}});
@@ -357,11 +368,13 @@ TEST_CASE(
   CHECK_THAT(a.message, Catch::Contains("the journal could not record it"));
 }
 
-TEST_CASE("a cold extrusion in workcell run ends the job interrupted at the first refused move, and the next run "
-          "reheats and finishes it",
-          "[e2e][workcell]") {
+TEST_CASE(
+    "a cold extrusion in workcell run ends the job interrupted at the first refused move, and the next run "
+    "reheats and finishes it",
+    "[e2e][workcell]") {
   std::string text = "M104 S200\nG28\nG90\nM83\nG1 Z0.3 F600\n";  // no M109: the first move is refused
-  for (int i = 0; i < 400; ++i) text += fmt::format("G1 X{:.2f} Y{:.2f} E0.05 F1200\n", 20 + i % 100 + 0.01 * i, 30.0);
+  for (int i = 0; i < 400; ++i)
+    text += fmt::format("G1 X{:.2f} Y{:.2f} E0.05 F1200\n", 20 + i % 100 + 0.01 * i, 30.0);
   LiveCell live({{"p1", ""}}, {{"a", "p1"}}, devices::parse_gcode_commands(text));
   const std::size_t n = live.program.commands.size();
   {

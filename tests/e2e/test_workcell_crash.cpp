@@ -54,7 +54,7 @@ std::string make_job(int moves) {
 }
 
 struct Record {
-  std::vector<std::string> job;  // the record without host commands
+  std::vector<std::string> job;    // the record without host commands
   std::size_t before_restart = 0;  // job commands accepted before the second session's handshake
 };
 
@@ -90,13 +90,18 @@ struct Cell {
 
   Cell(const std::filesystem::path& d, std::vector<std::string> printer_names, bool reset_on_open, int moves,
        double time_scale = 500, bool autoreport = true, double temperature_interval_s = 2)
-      : dir(d), file(d / "cell.json"), journal(d / "cell.json.journal.sqlite"), names(std::move(printer_names)) {
+      : dir(d),
+        file(d / "cell.json"),
+        journal(d / "cell.json.journal.sqlite"),
+        names(std::move(printer_names)) {
     const std::string gcode = make_job(moves);
     std::ofstream(d / "part.gcode") << gcode;
     program = devices::parse_gcode_commands(gcode);
-    std::ofstream(d / "printer.json") << R"({"name": "Sim 200", "bed_x_mm": 200, "bed_y_mm": 200, "max_z_mm": 200,
+    std::ofstream(d / "printer.json")
+        << R"({"name": "Sim 200", "bed_x_mm": 200, "bed_y_mm": 200, "max_z_mm": 200,
       "baud": 250000, "rx_buffer_bytes": 256, "command_buffer_lines": 8})";
-    nlohmann::json cell{{"name", "crash"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
+    nlohmann::json cell{
+        {"name", "crash"}, {"printers", nlohmann::json::array()}, {"jobs", nlohmann::json::array()}};
     for (const auto& n : names)
       cell["printers"].push_back(
           {{"name", n},
@@ -134,7 +139,8 @@ struct Cell {
       if (!status || status->jobs.size() != names.size()) continue;
       mid_job = true;
       for (const auto& j : status->jobs)
-        mid_job = mid_job && j.state == devices::JournalJobState::Printing && j.next_index > j.command_count / 4;
+        mid_job =
+            mid_job && j.state == devices::JournalJobState::Printing && j.next_index > j.command_count / 4;
     }
     INFO(slurp(dir / "run1.log"));
     REQUIRE(mid_job);
@@ -181,9 +187,10 @@ struct Cell {
   }
 };
 
-TEST_CASE("SIGKILL of the workcell controller mid-job: the journal brackets each printer and the restart "
-          "resumes exactly once",
-          "[e2e][workcell][slow]") {
+TEST_CASE(
+    "SIGKILL of the workcell controller mid-job: the journal brackets each printer and the restart "
+    "resumes exactly once",
+    "[e2e][workcell][slow]") {
   test::TempDir dir("moldcell-cell");
   Cell cell(dir.path, {"s1", "s2", "s3"}, /*reset_on_open=*/false, 4000);
   for (const auto& c : cell.program.commands) REQUIRE(!host_command(c));  // the record filter is exact
@@ -231,9 +238,10 @@ TEST_CASE("SIGKILL of the workcell controller mid-job: the journal brackets each
   }
 }
 
-TEST_CASE("SIGKILL while the host polls temperatures between job lines: the restart leaves the polls out and "
-          "resumes exactly",
-          "[e2e][workcell][slow]") {
+TEST_CASE(
+    "SIGKILL while the host polls temperatures between job lines: the restart leaves the polls out and "
+    "resumes exactly",
+    "[e2e][workcell][slow]") {
   test::TempDir dir("moldcell-cell");
   // No autoreport: the session numbers an M105 of its own every 20 ms, so the lines the printer
   // holds past the last journalled acknowledgement are job commands and polls, mixed.
@@ -253,13 +261,15 @@ TEST_CASE("SIGKILL while the host polls temperatures between job lines: the rest
   cell.stop_sims();
   const Record rec = read_record(dir.path / "poll.jsonl");
   REQUIRE(recovered.count(before.name));
-  CHECK(recovered[before.name].find(fmt::format("holds commands [0, {})", rec.before_restart)) != std::string::npos);
+  CHECK(recovered[before.name].find(fmt::format("holds commands [0, {})", rec.before_restart)) !=
+        std::string::npos);
   CHECK(rec.job == cell.program.commands);
 }
 
-TEST_CASE("a printer that reboots when its port opens is cancelled safely after a controller crash, never "
-          "resumed blind",
-          "[e2e][workcell][slow]") {
+TEST_CASE(
+    "a printer that reboots when its port opens is cancelled safely after a controller crash, never "
+    "resumed blind",
+    "[e2e][workcell][slow]") {
   test::TempDir dir("moldcell-cell");
   Cell cell(dir.path, {"avr"}, /*reset_on_open=*/true, 3000);
   cell.start_sims();
@@ -282,21 +292,25 @@ TEST_CASE("a printer that reboots when its port opens is cancelled safely after 
   CHECK(before.next_index <= rec.before_restart);
   CHECK(rec.before_restart <= before.sent_limit);
   REQUIRE(rec.job.size() >= rec.before_restart);
-  const std::vector<std::string> prefix(cell.program.commands.begin(),
-                                        cell.program.commands.begin() + static_cast<long>(rec.before_restart));
-  CHECK(std::vector<std::string>(rec.job.begin(), rec.job.begin() + static_cast<long>(rec.before_restart)) == prefix);
+  const std::vector<std::string> prefix(
+      cell.program.commands.begin(), cell.program.commands.begin() + static_cast<long>(rec.before_restart));
+  CHECK(std::vector<std::string>(rec.job.begin(), rec.job.begin() + static_cast<long>(rec.before_restart)) ==
+        prefix);
   const std::vector<std::string> tail(rec.job.begin() + static_cast<long>(rec.before_restart), rec.job.end());
   CHECK(tail == std::vector<std::string>{"M104 S0", "M140 S0", "M107", "M84"});
 }
 
-TEST_CASE("moldcell workcell cancel stops the job a running controller streams, and the controller ends cleanly",
-          "[e2e][workcell]") {
+TEST_CASE(
+    "moldcell workcell cancel stops the job a running controller streams, and the controller ends cleanly",
+    "[e2e][workcell]") {
   test::TempDir dir("moldcell-cell");
-  Cell cell(dir.path, {"s1"}, /*reset_on_open=*/false, 3000, /*time_scale=*/100);  // seconds left to cancel in
+  Cell cell(dir.path, {"s1"}, /*reset_on_open=*/false, 3000,
+            /*time_scale=*/100);  // seconds left to cancel in
   cell.start_sims();
   const pid_t controller = cell.run_until_mid_job();
-  const pid_t cancel = spawn({"workcell", "cancel", cell.file.string(), "--printer", "s1", "--reason", "operator stop"},
-                             dir.path / "cancel.log");
+  const pid_t cancel =
+      spawn({"workcell", "cancel", cell.file.string(), "--printer", "s1", "--reason", "operator stop"},
+            dir.path / "cancel.log");
   CHECK(wait_exit(cancel, 60) == 0);
   INFO(slurp(dir.path / "cancel.log"));
   CHECK(slurp(dir.path / "cancel.log").find("part: cancelled at command") != std::string::npos);
@@ -308,6 +322,7 @@ TEST_CASE("moldcell workcell cancel stops the job a running controller streams, 
   // The printer holds the acknowledged commands and then the cancel script, nothing else.
   const Record rec = read_record(dir.path / "s1.jsonl");
   REQUIRE(rec.job.size() > job.next_index);
-  CHECK(std::equal(rec.job.begin(), rec.job.begin() + static_cast<long>(job.next_index), cell.program.commands.begin()));
+  CHECK(std::equal(rec.job.begin(), rec.job.begin() + static_cast<long>(job.next_index),
+                   cell.program.commands.begin()));
   CHECK(rec.job.back() == "M84");
 }

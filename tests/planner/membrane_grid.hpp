@@ -36,7 +36,8 @@ inline Grid make_grid(int n, int hole_lo = 0, int hole_hi = 0, double spacing_mm
   auto in_hole = [&](int i, int j, int k) {
     return i >= hole_lo && i < hole_hi && j >= hole_lo && j < hole_hi && k >= hole_lo && k < hole_hi;
   };
-  static constexpr std::array<std::array<int, 3>, 6> perms{{{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}}};
+  static constexpr std::array<std::array<int, 3>, 6> perms{
+      {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}}};
   for (int k = 0; k < n; ++k)
     for (int j = 0; j < n; ++j)
       for (int i = 0; i < n; ++i) {
@@ -90,7 +91,8 @@ inline Grid make_grid(int n, int hole_lo = 0, int hole_hi = 0, double spacing_mm
 }
 
 /// Per-tet masks from a per-edge rule: cut(a, b) returns 0 (no cut), 1 (parting) or 2 (additional).
-inline EdgeCuts cuts_from_edges(const TetVolume& vol, const std::function<int(std::uint32_t, std::uint32_t)>& cut) {
+inline EdgeCuts cuts_from_edges(const TetVolume& vol,
+                                const std::function<int(std::uint32_t, std::uint32_t)>& cut) {
   EdgeCuts c;
   c.tet_edge_mask.resize(vol.tets.size());
   c.tet_edge_kind.resize(vol.tets.size());

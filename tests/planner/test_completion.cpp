@@ -22,7 +22,8 @@ using moldcell::planner::testing::Volume;
 namespace {
 
 CutVolume cut_volume(const Volume& v) {
-  return {v.mold.volume, v.mold.tet_neighbors, v.graph, v.tet_edges, v.mold.object_face_shell, v.mold.object_shells};
+  return {v.mold.volume, v.mold.tet_neighbors,     v.graph,
+          v.tet_edges,   v.mold.object_face_shell, v.mold.object_shells};
 }
 
 // Euclidean distance from ∂H over the edges: the growth order (the planner uses the escape paths).
@@ -65,7 +66,8 @@ long long euler_characteristic(const MembraneSurface& s) {
 std::vector<EdgeCut> ring_cut(const Volume& v, std::uint32_t centre, EdgeCut kind) {
   std::vector<std::uint8_t> in(v.mold.volume.points.size(), 0);
   in[centre] = 1;
-  for (auto k = v.graph.adj_offset[centre]; k < v.graph.adj_offset[centre + 1]; ++k) in[v.graph.adj_target[k]] = 1;
+  for (auto k = v.graph.adj_offset[centre]; k < v.graph.adj_offset[centre + 1]; ++k)
+    in[v.graph.adj_target[k]] = 1;
   std::vector<EdgeCut> cut(v.graph.edges.size(), EdgeCut::None);
   for (std::size_t e = 0; e < cut.size(); ++e)
     if (in[v.graph.edges[e][0]] != in[v.graph.edges[e][1]]) cut[e] = kind;
@@ -77,14 +79,16 @@ std::uint32_t deepest_interior_point(const Volume& v, const std::vector<double>&
   std::uint32_t best = 0;
   for (std::uint32_t i = 0; i < distance.size(); ++i)
     if (v.mold.volume.point_kind[i] == static_cast<std::uint8_t>(PointKind::Interior) &&
-        (v.mold.volume.point_kind[best] != static_cast<std::uint8_t>(PointKind::Interior) || distance[i] > distance[best]))
+        (v.mold.volume.point_kind[best] != static_cast<std::uint8_t>(PointKind::Interior) ||
+         distance[i] > distance[best]))
       best = i;
   return best;
 }
 
 }  // namespace
 
-TEST_CASE("ball growing cuts the solid-torus mold volume across its hole with one disc", "[planner][completion]") {
+TEST_CASE("ball growing cuts the solid-torus mold volume across its hole with one disc",
+          "[planner][completion]") {
   const auto& v = coarse_volume("procedural/torus.stl");
   const auto cv = cut_volume(v);
   std::vector<EdgeCut> cut(v.graph.edges.size(), EdgeCut::None);
@@ -92,7 +96,8 @@ TEST_CASE("ball growing cuts the solid-torus mold volume across its hole with on
   REQUIRE(before.topology.pieces.size() == 1);
   REQUIRE(before.topology.pieces[0].b1 == 1);
 
-  const auto grown = grow_balls(v.mold.volume, v.graph, v.tet_edges, hull_distance(v), before.point_piece, {1}, cut);
+  const auto grown =
+      grow_balls(v.mold.volume, v.graph, v.tet_edges, hull_distance(v), before.point_piece, {1}, cut);
   CHECK(grown.cut_edges > 0);
   CHECK(grown.forced_vertices > 0);
   CHECK(count(cut, EdgeCut::Topological) == grown.cut_edges);
@@ -103,7 +108,8 @@ TEST_CASE("ball growing cuts the solid-torus mold volume across its hole with on
   REQUIRE(after.topology.pieces.size() == 1);
   CHECK(after.topology.pieces[0].b1 == 0);
   CHECK(after.topology.pieces_with_handles == 0);
-  CHECK(after.topology.pieces[0].b2 == 1);  // one piece still wraps the whole torus: only the parting surface opens it
+  CHECK(after.topology.pieces[0].b2 ==
+        1);  // one piece still wraps the whole torus: only the parting surface opens it
 
   // The cut is one disc spanning the hole (R = 35 mm, r = 15 mm: inside the core circle).
   const auto& p = v.mold.volume.points;
@@ -138,12 +144,14 @@ TEST_CASE("ball pieces get no added edges", "[planner][completion]") {
   // ...and growing them anyway finds nothing to cut: a ball fills without forcing.
   const auto before = cut_complex(cv, cut);
   const std::vector<std::uint8_t> both(before.topology.pieces.size(), 1);
-  const auto grown = grow_balls(v.mold.volume, v.graph, v.tet_edges, hull_distance(v), before.point_piece, both, cut);
+  const auto grown =
+      grow_balls(v.mold.volume, v.graph, v.tet_edges, hull_distance(v), before.point_piece, both, cut);
   CHECK(grown.cut_edges == 0);
   CHECK(cut == parting);
 }
 
-TEST_CASE("the trefoil without additional membranes ends all balls after the completion", "[planner][completion]") {
+TEST_CASE("the trefoil without additional membranes ends all balls after the completion",
+          "[planner][completion]") {
   auto params = testing::coarse_params();
   params.membranes.additional_membranes = false;
   core::NullProgress none;

@@ -18,7 +18,9 @@ using moldcell::core::Vec3;
 namespace {
 
 using LocalEdge = std::pair<int, int>;
-LocalEdge local_edge(int a, int b) { return {std::min(a, b), std::max(a, b)}; }
+LocalEdge local_edge(int a, int b) {
+  return {std::min(a, b), std::max(a, b)};
+}
 
 // Bit f set when local vertex l lies on face f (face f is opposite corner f).
 unsigned faces_of(int l) {
@@ -54,7 +56,8 @@ Vec3 local_position(int l) {
 }
 
 // Whether the open segment p–q crosses the interior of triangle abc (away from its edges).
-bool segment_crosses(const Vec3& p, const Vec3& q, const Vec3& a, const Vec3& b, const Vec3& c, double eps = 1e-9) {
+bool segment_crosses(const Vec3& p, const Vec3& q, const Vec3& a, const Vec3& b, const Vec3& c,
+                     double eps = 1e-9) {
   const Vec3 d = q - p, e1 = b - a, e2 = c - a;
   const Vec3 h = core::cross(d, e2);
   const double det = core::dot(e1, h);
@@ -172,11 +175,12 @@ TEST_CASE("marching table: free boundaries only in the 49 open cases, ending at 
       int free_edges = 0;
       for (const auto& [edge, count] : case_edge_use(mc)) {
         if (faces_of(edge.first) & faces_of(edge.second)) continue;  // on a face: the trace
-        if (count != 1) continue;                                      // interior of the piece
+        if (count != 1) continue;                                    // interior of the piece
         ++free_edges;
         INFO("mask " << mask << " additional " << add << " free edge " << edge.first << "-" << edge.second);
         for (int l : {edge.first, edge.second}) {
-          const bool legal = l == kTetCentre || (l >= 6 && l < kTetCentre && face_cut_count(l - 6, mask) == 1);
+          const bool legal =
+              l == kTetCentre || (l >= 6 && l < kTetCentre && face_cut_count(l - 6, mask) == 1);
           CHECK(legal);
         }
       }
@@ -232,8 +236,9 @@ TEST_CASE("marching table: partition masks separate differently labelled corners
             const Vec3 p = near_corner(a), q = near_corner(b);
             int crossings = 0;
             for (int i = 0; i < mc.triangle_count; ++i)
-              crossings += segment_crosses(p, q, local_position(mc.triangles[i][0]),
-                                           local_position(mc.triangles[i][1]), local_position(mc.triangles[i][2]), 0);
+              crossings +=
+                  segment_crosses(p, q, local_position(mc.triangles[i][0]),
+                                  local_position(mc.triangles[i][1]), local_position(mc.triangles[i][2]), 0);
             INFO("mask " << mask << " corners " << a << " " << b);
             REQUIRE(crossings >= 1);
           }
@@ -246,12 +251,14 @@ namespace {
 
 // What a membrane vertex was made from, recovered from its position on the unit grid.
 struct Origin {
-  int type = -1;                  // 0 edge midpoint, 1 face centre, 2 tet centre
+  int type = -1;                       // 0 edge midpoint, 1 face centre, 2 tet centre
   std::array<std::uint32_t, 3> key{};  // sorted corners (edge: 2, face: 3) or the tet
 };
 
 using Key3 = std::array<long long, 3>;
-Key3 scaled(const Vec3& p) { return {std::llround(p.x * 12), std::llround(p.y * 12), std::llround(p.z * 12)}; }
+Key3 scaled(const Vec3& p) {
+  return {std::llround(p.x * 12), std::llround(p.y * 12), std::llround(p.z * 12)};
+}
 
 struct GridIndex {
   std::map<Key3, Origin> origin;
@@ -352,7 +359,8 @@ int check_surface(const TetVolume& vol, const EdgeCuts& cuts, const MembraneSurf
       CHECK(from == std::set<std::uint32_t>(tets.begin(), tets.end()));
       // On the boundary the trace lies on M or ∂H and so do its vertices.
       if (tets.size() == 1) {
-        const auto want = std::uint8_t(g.object_faces.count(face) ? MembranePoint::Object : MembranePoint::Hull);
+        const auto want =
+            std::uint8_t(g.object_faces.count(face) ? MembranePoint::Object : MembranePoint::Hull);
         CHECK(s.point_constraint[edge.first] == want);
         CHECK(s.point_constraint[edge.second] == want);
       }
@@ -376,7 +384,8 @@ int check_surface(const TetVolume& vol, const EdgeCuts& cuts, const MembraneSurf
   // Constraints: Object/Hull exactly for vertices on M/∂H, Polyline on feature edges.
   std::vector<bool> on_feature(s.points.size(), false);
   for (const auto& [edge, fs] : edges)
-    if (fs.size() != 2 || s.face_kind[fs[0]] != s.face_kind[fs[1]]) on_feature[edge.first] = on_feature[edge.second] = true;
+    if (fs.size() != 2 || s.face_kind[fs[0]] != s.face_kind[fs[1]])
+      on_feature[edge.first] = on_feature[edge.second] = true;
   for (std::size_t v = 0; v < s.points.size(); ++v) {
     const auto& o = origin[v];
     MembranePoint want = MembranePoint::Interior;
@@ -393,14 +402,17 @@ int check_surface(const TetVolume& vol, const EdgeCuts& cuts, const MembraneSurf
   }
   // Patches: one kind each, connected through manifold same-kind edges only.
   for (const auto& [edge, fs] : edges) {
-    if (fs.size() == 2 && s.face_kind[fs[0]] == s.face_kind[fs[1]]) CHECK(s.face_patch[fs[0]] == s.face_patch[fs[1]]);
+    if (fs.size() == 2 && s.face_kind[fs[0]] == s.face_kind[fs[1]])
+      CHECK(s.face_patch[fs[0]] == s.face_patch[fs[1]]);
   }
   for (std::size_t f = 0; f < s.faces.size(); ++f) {
     CHECK(s.face_patch[f] < s.patch_count);
     // A face's kind is that of some cut edge of its tet.
     const auto mask = cuts.tet_edge_mask[s.face_tet[f]], additional = cuts.tet_edge_kind[s.face_tet[f]];
-    if (s.face_kind[f] == std::uint8_t(MembraneKind::Additional)) CHECK((mask & additional) != 0);
-    else CHECK((mask & ~additional) != 0);
+    if (s.face_kind[f] == std::uint8_t(MembraneKind::Additional))
+      CHECK((mask & additional) != 0);
+    else
+      CHECK((mask & ~additional) != 0);
   }
   return free_edges;
 }
@@ -503,8 +515,10 @@ TEST_CASE("three labels: junction lines where three pieces meet, no free boundar
     if (fs.size() == 1) CHECK(s->point_constraint[e.first] == s->point_constraint[e.second]);
   }
   CHECK(junction > 0);
-  CHECK(std::count(s->point_constraint.begin(), s->point_constraint.end(), std::uint8_t(MembranePoint::Polyline)) > 0);
-  CHECK(std::count(s->point_constraint.begin(), s->point_constraint.end(), std::uint8_t(MembranePoint::Object)) > 0);
+  CHECK(std::count(s->point_constraint.begin(), s->point_constraint.end(),
+                   std::uint8_t(MembranePoint::Polyline)) > 0);
+  CHECK(std::count(s->point_constraint.begin(), s->point_constraint.end(),
+                   std::uint8_t(MembranePoint::Object)) > 0);
 }
 
 TEST_CASE("additional membranes meeting the parting surface are separate patches", "[membrane]") {

@@ -42,8 +42,8 @@ Planned plan_both(const core::Mesh& model, const std::string& name, const PlanPa
   REQUIRE(layout.has_value());
   core::PrinterProfile big;
   big.bed_x_mm = big.bed_y_mm = big.max_z_mm = 1000;
-  auto design = plan_mold(model, *layout, params, core::CastingMaterialProfile{}, core::CastingMaterialProfile{}, big,
-                          none);
+  auto design = plan_mold(model, *layout, params, core::CastingMaterialProfile{},
+                          core::CastingMaterialProfile{}, big, none);
   if (!design) FAIL(design.error().message);
   return {std::move(*layout), std::move(*design)};
 }
@@ -207,7 +207,8 @@ TEST_CASE("the linked tori's mold passes every check", "[planner][mold][slow][!m
 }
 
 TEST_CASE("the molds of real scans pass every check", "[planner][mold][slow][!mayfail]") {
-  for (const char* name : {"real/stl/bunny.stl", "real/stl/kitten.stl", "real/stl/hand.stl", "real/stl/armadillo.stl"}) {
+  for (const char* name :
+       {"real/stl/bunny.stl", "real/stl/kitten.stl", "real/stl/hand.stl", "real/stl/armadillo.stl"}) {
     INFO(name);
     const auto model = testing::load_model(name);
     const auto p = plan_both(model, name, mold_params());
@@ -216,7 +217,8 @@ TEST_CASE("the molds of real scans pass every check", "[planner][mold][slow][!ma
   }
 }
 
-TEST_CASE("a 10 mm and a 400 mm knot plan at the default volume settings", "[planner][mold][slow][!mayfail]") {
+TEST_CASE("a 10 mm and a 400 mm knot plan at the default volume settings",
+          "[planner][mold][slow][!mayfail]") {
   const auto knot = testing::load_model("procedural/trefoil_knot_tube.stl");
   for (double size : {10.0, 400.0}) {
     INFO(size << " mm");

@@ -92,7 +92,8 @@ double least_hull_distance(const TetVolume& v, const core::Mesh& object) {
 double smallest_dihedral_deg(const TetVolume& v, std::size_t t) {
   const auto& p = v.points;
   const auto& tet = v.tets[t];
-  constexpr int kEdges[6][4] = {{0, 1, 2, 3}, {0, 2, 1, 3}, {0, 3, 1, 2}, {1, 2, 0, 3}, {1, 3, 0, 2}, {2, 3, 0, 1}};
+  constexpr int kEdges[6][4] = {{0, 1, 2, 3}, {0, 2, 1, 3}, {0, 3, 1, 2},
+                                {1, 2, 0, 3}, {1, 3, 0, 2}, {2, 3, 0, 1}};
   double smallest = 180;
   for (const auto& e : kEdges) {
     const core::Vec3 axis = p[tet[e[1]]] - p[tet[e[0]]];
@@ -146,7 +147,8 @@ TEST_CASE("the seeded mold volume is well shaped: few slivers at M, BCC tets ins
   CHECK(inside_bcc > inside / 2);
 }
 
-TEST_CASE("volume seeds lie outside M and inside the hull, away from both, and repeat exactly", "[planner][volume]") {
+TEST_CASE("volume seeds lie outside M and inside the hull, away from both, and repeat exactly",
+          "[planner][volume]") {
   core::NullProgress none;
   auto surface = analysis_surface(testing::load_model("procedural/bowl_thin_wall.stl"), coarse(), none);
   REQUIRE(surface.has_value());
@@ -179,7 +181,8 @@ TEST_CASE("volume seeds lie outside M and inside the hull, away from both, and r
   CHECK(again.points == seeds.points);
 }
 
-TEST_CASE("the hull keeps half the margin around M even when its requested edge is long", "[planner][volume]") {
+TEST_CASE("the hull keeps half the margin around M even when its requested edge is long",
+          "[planner][volume]") {
   // A 1 mm margin with 150 mm hull triangles: the chords of a coarse hull would cut into M.
   core::NullProgress none;
   auto surface = analysis_surface(testing::load_model("procedural/torus.stl"), coarse(), none);
@@ -207,7 +210,8 @@ TEST_CASE("the hull keeps half the margin around M even when its requested edge 
   CHECK(check_invariants(mold->volume).empty());
 }
 
-TEST_CASE("a mold volume too large to mesh is refused before the work, naming what to change", "[planner][volume]") {
+TEST_CASE("a mold volume too large to mesh is refused before the work, naming what to change",
+          "[planner][volume]") {
   core::NullProgress none;
   AnalysisSurfaceParams fine;
   fine.target_edge_rel = 0.001;

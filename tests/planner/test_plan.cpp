@@ -29,8 +29,8 @@ void check_layout(const CutLayout& layout) {
   CHECK(layout.cuts.tet_edge_mask.size() == vol.tets.size());
   CHECK(layout.labels.piece_count == static_cast<int>(layout.quality.topology.pieces.size()));
   CHECK(layout.directions.hidden_fraction_pair >= 0);
-  CHECK(layout.directions.hidden_fraction_pair <= std::min(layout.directions.hidden_fraction_d1,
-                                                           layout.directions.hidden_fraction_d2) + 1e-12);
+  CHECK(layout.directions.hidden_fraction_pair <=
+        std::min(layout.directions.hidden_fraction_d1, layout.directions.hidden_fraction_d2) + 1e-12);
   CHECK(core::norm(layout.directions.d1) == Approx(1));
   CHECK(layout.membranes.faces.size() > 0);
   CHECK(layout.quality.membrane_area_ratio > 0);
@@ -123,18 +123,25 @@ TEST_CASE("configs/planner.json holds exactly the built-in defaults", "[planner]
 }
 
 // The issue's acceptance list at the default parameters (a few minutes: [slow]).
-TEST_CASE("acceptance models plan with every silicone piece a topological ball", "[planner][plan][slow][acceptance]") {
+TEST_CASE("acceptance models plan with every silicone piece a topological ball",
+          "[planner][plan][slow][acceptance]") {
   struct Case {
     const char* model;
     bool repair;
   };
   const Case cases[] = {
-      {"procedural/torus.stl", false},     {"procedural/trefoil_knot_tube.stl", false},
-      {"procedural/linked_tori_hopf.stl", false}, {"procedural/bowl_thin_wall.stl", false},
-      {"real/stl/bunny.stl", false},       {"real/stl/kitten.stl", false},
-      {"real/stl/eight.stl", false},       {"real/stl/knot.stl", false},
-      {"real/stl/hand.stl", false},        {"real/stl/armadillo.stl", false},
-      {"real/stl/dragon.stl", true},       {"real/stl/igea.stl", false},
+      {"procedural/torus.stl", false},
+      {"procedural/trefoil_knot_tube.stl", false},
+      {"procedural/linked_tori_hopf.stl", false},
+      {"procedural/bowl_thin_wall.stl", false},
+      {"real/stl/bunny.stl", false},
+      {"real/stl/kitten.stl", false},
+      {"real/stl/eight.stl", false},
+      {"real/stl/knot.stl", false},
+      {"real/stl/hand.stl", false},
+      {"real/stl/armadillo.stl", false},
+      {"real/stl/dragon.stl", true},
+      {"real/stl/igea.stl", false},
   };
   for (const auto& c : cases) {
     SECTION(c.model) {

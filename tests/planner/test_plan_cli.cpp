@@ -21,7 +21,8 @@ struct Run {
 
 Run run_plan(const std::string& args) {
   const auto err = std::filesystem::temp_directory_path() / ("moldcell_plan_err_" + std::to_string(getpid()));
-  const std::string cmd = "timeout 300 " + std::string(MOLDCELL_BINARY) + " plan " + args + " >/dev/null 2>" + err.string();
+  const std::string cmd =
+      "timeout 300 " + std::string(MOLDCELL_BINARY) + " plan " + args + " >/dev/null 2>" + err.string();
   const int status = std::system(cmd.c_str());
   Run r;
   if (WIFEXITED(status)) r.exit_code = WEXITSTATUS(status);
@@ -33,7 +34,9 @@ Run run_plan(const std::string& args) {
   return r;
 }
 
-std::size_t lines(const std::string& s) { return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n')); }
+std::size_t lines(const std::string& s) {
+  return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n'));
+}
 
 }  // namespace
 

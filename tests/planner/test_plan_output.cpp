@@ -80,8 +80,8 @@ TEST_CASE("cut_layout.ply: binary file parses back with kinds, colours and patch
   CHECK(header.rfind("ply\nformat binary_little_endian 1.0\n", 0) == 0);
   CHECK(header.find("element vertex " + std::to_string(s.points.size()) + "\n") != std::string::npos);
   CHECK(header.find("element face " + std::to_string(s.faces.size()) + "\n") != std::string::npos);
-  CHECK(header.find("property list uchar int vertex_indices\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n") !=
-        std::string::npos);
+  CHECK(header.find("property list uchar int vertex_indices\nproperty uchar red\nproperty uchar "
+                    "green\nproperty uchar blue\n") != std::string::npos);
   std::size_t pos = end + 11;
   for (std::size_t v = 0; v < s.points.size(); ++v) {
     const core::Vec3 p{take<double>(data, pos), take<double>(data, pos), take<double>(data, pos)};
@@ -91,11 +91,14 @@ TEST_CASE("cut_layout.ply: binary file parses back with kinds, colours and patch
   for (std::size_t f = 0; f < s.faces.size(); ++f) {
     REQUIRE(take<std::uint8_t>(data, pos) == 3);
     for (int k = 0; k < 3; ++k) CHECK(take<std::int32_t>(data, pos) == std::int32_t(s.faces[f][k]));
-    const int r = take<std::uint8_t>(data, pos), g = take<std::uint8_t>(data, pos), b = take<std::uint8_t>(data, pos);
+    const int r = take<std::uint8_t>(data, pos), g = take<std::uint8_t>(data, pos),
+              b = take<std::uint8_t>(data, pos);
     const auto kind = take<std::uint8_t>(data, pos);
     CHECK(kind == s.face_kind[f]);
-    if (kind == std::uint8_t(MembraneKind::Parting)) CHECK((b > 200 && r < 50));  // blue
-    else CHECK((r > 200 && b < 50));                                               // red
+    if (kind == std::uint8_t(MembraneKind::Parting))
+      CHECK((b > 200 && r < 50));  // blue
+    else
+      CHECK((r > 200 && b < 50));  // red
     (void)g;
     CHECK(take<std::uint32_t>(data, pos) == s.face_patch[f]);
   }
@@ -157,9 +160,7 @@ TEST_CASE("cut_layout.ply: bad files are errors, not crashes", "[plan_output]") 
   CHECK(read_cut_layout_ply(dir / "missing.ply").error().code == core::ErrorCode::FileNotFound);
   REQUIRE(write_cut_layout_ply(dir / "full.ply", l.surface));
   const auto data = slurp(dir / "full.ply");
-  {
-    std::ofstream(dir / "truncated.ply", std::ios::binary) << data.substr(0, data.size() - 7);
-  }
+  { std::ofstream(dir / "truncated.ply", std::ios::binary) << data.substr(0, data.size() - 7); }
   auto t = read_cut_layout_ply(dir / "truncated.ply");
   REQUIRE_FALSE(t);
   CHECK(t.error().code == core::ErrorCode::Parse);
@@ -207,7 +208,9 @@ ParsedVtu parse_vtu(const std::string& data) {
   v.points = std::stoull(m[1]);
   v.cells = std::stoull(m[2]);
   CHECK(data.find("<VTKFile type=\"UnstructuredGrid\"") != std::string::npos);
-  const std::regex array_re("<DataArray type=\"(\\w+)\" Name=\"(\\w+)\"( NumberOfComponents=\"(\\d+)\")? format=\"(\\w+)\"( offset=\"(\\d+)\"/>|>([^<]*)</DataArray>)");
+  const std::regex array_re(
+      "<DataArray type=\"(\\w+)\" Name=\"(\\w+)\"( NumberOfComponents=\"(\\d+)\")? format=\"(\\w+)\"( "
+      "offset=\"(\\d+)\"/>|>([^<]*)</DataArray>)");
   const auto app = data.find("<AppendedData encoding=\"raw\">");
   const std::string xml = app == std::string::npos ? data : data.substr(0, app);
   for (auto it = std::sregex_iterator(xml.begin(), xml.end(), array_re); it != std::sregex_iterator(); ++it) {
@@ -239,10 +242,14 @@ std::vector<double> values(const ParsedVtu& v, const std::string& name) {
   const std::size_t size = a.type == "UInt8" ? 1 : (a.type == "Int32" ? 4 : 8);
   REQUIRE(bytes % size == 0);
   for (std::size_t i = 0; i < bytes / size; ++i) {
-    if (a.type == "UInt8") out.push_back(take<std::uint8_t>(v.appended, pos));
-    else if (a.type == "Int32") out.push_back(take<std::int32_t>(v.appended, pos));
-    else if (a.type == "Int64") out.push_back(double(take<std::int64_t>(v.appended, pos)));
-    else out.push_back(take<double>(v.appended, pos));
+    if (a.type == "UInt8")
+      out.push_back(take<std::uint8_t>(v.appended, pos));
+    else if (a.type == "Int32")
+      out.push_back(take<std::int32_t>(v.appended, pos));
+    else if (a.type == "Int64")
+      out.push_back(double(take<std::int64_t>(v.appended, pos)));
+    else
+      out.push_back(take<double>(v.appended, pos));
   }
   return out;
 }
@@ -297,7 +304,8 @@ TEST_CASE("volume.vtu: tets, side and piece labels and cut masks parse back", "[
   }
 }
 
-TEST_CASE("volume.vtu: unlabelled volumes leave the label arrays out, bad sizes are refused", "[plan_output]") {
+TEST_CASE("volume.vtu: unlabelled volumes leave the label arrays out, bad sizes are refused",
+          "[plan_output]") {
   const auto grid = test::make_grid(2);
   const auto path = temp_dir() / "bare.vtu";
   REQUIRE(write_volume_vtu(path, grid.volume, {}));

@@ -41,22 +41,24 @@ Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3
 double distance_to_mesh(const Vec3& p, const core::Mesh& m) {
   double best = 1e300;
   for (const auto& t : m.triangles)
-    best = std::min(best, core::norm(p - closest_on_triangle(p, m.vertices[t[0]], m.vertices[t[1]], m.vertices[t[2]])));
+    best = std::min(
+        best, core::norm(p - closest_on_triangle(p, m.vertices[t[0]], m.vertices[t[1]], m.vertices[t[2]])));
   return best;
 }
 
 core::Mesh icosphere(double radius, int levels) {
   const double t = (1 + std::sqrt(5.0)) / 2;
   core::Mesh m;
-  m.vertices = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
-                {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
-  m.triangles = {{0, 11, 5}, {0, 5, 1},  {0, 1, 7},   {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
+  m.vertices = {{-1, t, 0},  {1, t, 0},  {-1, -t, 0}, {1, -t, 0}, {0, -1, t},  {0, 1, t},
+                {0, -1, -t}, {0, 1, -t}, {t, 0, -1},  {t, 0, 1},  {-t, 0, -1}, {-t, 0, 1}};
+  m.triangles = {{0, 11, 5},  {0, 5, 1},  {0, 1, 7},  {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
                  {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
-                 {3, 8, 9},  {4, 9, 5},  {2, 4, 11},  {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
+                 {3, 8, 9},   {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
   for (int l = 0; l < levels; ++l) {
     std::map<std::pair<std::uint32_t, std::uint32_t>, std::uint32_t> mid;
     auto midpoint = [&](std::uint32_t a, std::uint32_t b) {
-      auto [it, inserted] = mid.try_emplace({std::min(a, b), std::max(a, b)}, std::uint32_t(m.vertices.size()));
+      auto [it, inserted] =
+          mid.try_emplace({std::min(a, b), std::max(a, b)}, std::uint32_t(m.vertices.size()));
       if (inserted) m.vertices.push_back((m.vertices[a] + m.vertices[b]) * 0.5);
       return it->second;
     };
@@ -113,13 +115,15 @@ Annuli make_annuli(std::uint32_t seed) {
       if (c == MembranePoint::Polyline) a.junction.push_back(h[i][j]);
       if (c == MembranePoint::Interior) a.horizontal_interior.push_back(h[i][j]);
     }
-  auto quad = [&](std::uint32_t p00, std::uint32_t p10, std::uint32_t p11, std::uint32_t p01, MembraneKind k) {
+  auto quad = [&](std::uint32_t p00, std::uint32_t p10, std::uint32_t p11, std::uint32_t p01,
+                  MembraneKind k) {
     s.faces.push_back({p00, p10, p11});
     s.faces.push_back({p00, p11, p01});
     s.face_kind.insert(s.face_kind.end(), 2, std::uint8_t(k));
   };
   for (int i = 0; i < R; ++i)
-    for (int j = 0; j < A; ++j) quad(h[i][j], h[i + 1][j], h[i + 1][(j + 1) % A], h[i][(j + 1) % A], MembraneKind::Parting);
+    for (int j = 0; j < A; ++j)
+      quad(h[i][j], h[i + 1][j], h[i + 1][(j + 1) % A], h[i][(j + 1) % A], MembraneKind::Parting);
   // Vertical half annulus: arc k from angle 0 (the +x axis) to pi (the -x axis) in y = 0.
   std::vector<std::vector<std::uint32_t>> v(R + 1, std::vector<std::uint32_t>(B + 1));
   for (int i = 0; i <= R; ++i) {
@@ -135,7 +139,8 @@ Annuli make_annuli(std::uint32_t seed) {
     }
   }
   for (int i = 0; i < R; ++i)
-    for (int k = 0; k < B; ++k) quad(v[i][k], v[i + 1][k], v[i + 1][k + 1], v[i][k + 1], MembraneKind::Additional);
+    for (int k = 0; k < B; ++k)
+      quad(v[i][k], v[i + 1][k], v[i + 1][k + 1], v[i][k + 1], MembraneKind::Additional);
   s.face_patch.assign(s.faces.size(), 0);
   s.face_tet.assign(s.faces.size(), 0);
   return a;

@@ -19,7 +19,9 @@ std::string frame(std::int64_t n, std::string_view cmd) {
   return fmt::format("{}*{}\n", line, cs);
 }
 
-bool starts_with(const std::string& s, std::string_view prefix) { return s.compare(0, prefix.size(), prefix) == 0; }
+bool starts_with(const std::string& s, std::string_view prefix) {
+  return s.compare(0, prefix.size(), prefix) == 0;
+}
 
 PtyClient::PtyClient(const std::string& path) {
   fd_ = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
@@ -33,7 +35,9 @@ PtyClient::PtyClient(const std::string& path) {
   }
 }
 
-PtyClient::~PtyClient() { close(); }
+PtyClient::~PtyClient() {
+  close();
+}
 
 void PtyClient::close() {
   if (fd_ >= 0) ::close(fd_);
@@ -84,8 +88,8 @@ std::optional<std::string> PtyClient::read_line(double timeout_s) {
   }
 }
 
-std::optional<std::string> PtyClient::wait_for(const std::function<bool(const std::string&)>& pred, double timeout_s,
-                                               std::vector<std::string>* seen) {
+std::optional<std::string> PtyClient::wait_for(const std::function<bool(const std::string&)>& pred,
+                                               double timeout_s, std::vector<std::string>* seen) {
   using clock = std::chrono::steady_clock;
   const auto deadline = clock::now() + std::chrono::duration<double>(timeout_s);
   for (;;) {

@@ -26,7 +26,9 @@ bool word(const std::string& cmd, char letter, double& value) {
   return false;
 }
 
-double ramp_time(double v0, double v1, double a) { return std::abs(v1 - v0) / a; }
+double ramp_time(double v0, double v1, double a) {
+  return std::abs(v1 - v0) / a;
+}
 
 /// Time of one move entered at u, left at w.
 double move_time(const Move& m, double u, double w) {
@@ -46,7 +48,8 @@ double run_time(const std::vector<Move>& run) {
   for (std::size_t k = 0; k < n; ++k) s[k] = run[k].v_start;
   s[n] = v_end;
   // A boundary can be no faster than what braking over the following moves allows...
-  for (std::size_t k = n; k-- > 0;) s[k] = std::min(s[k], std::sqrt(s[k + 1] * s[k + 1] + 2 * run[k].a * run[k].len));
+  for (std::size_t k = n; k-- > 0;)
+    s[k] = std::min(s[k], std::sqrt(s[k + 1] * s[k + 1] + 2 * run[k].a * run[k].len));
   // ...nor than what accelerating over the preceding move allows.
   for (std::size_t k = 1; k < n; ++k)
     s[k] = std::min(s[k], std::sqrt(s[k - 1] * s[k - 1] + 2 * run[k - 1].a * run[k - 1].len));
@@ -59,7 +62,8 @@ double run_time(const std::vector<Move>& run) {
 
 double reference_motion_time_s(const std::vector<std::string>& commands, const core::PrinterProfile& pr) {
   const double vmax[4] = {pr.max_speed_x_mm_s, pr.max_speed_y_mm_s, pr.max_speed_z_mm_s, pr.max_speed_e_mm_s};
-  const double amax[4] = {pr.max_accel_x_mm_s2, pr.max_accel_y_mm_s2, pr.max_accel_z_mm_s2, pr.max_accel_e_mm_s2};
+  const double amax[4] = {pr.max_accel_x_mm_s2, pr.max_accel_y_mm_s2, pr.max_accel_z_mm_s2,
+                          pr.max_accel_e_mm_s2};
   const double jerk[4] = {pr.jerk_xy_mm_s, pr.jerk_xy_mm_s, pr.jerk_z_mm_s, pr.jerk_e_mm_s};
   double print_a = pr.print_accel_mm_s2, travel_a = pr.travel_accel_mm_s2;
   const double retract_a = pr.max_accel_e_mm_s2;

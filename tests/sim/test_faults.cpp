@@ -6,7 +6,8 @@ using namespace moldcell;
 using namespace moldcell::sim;
 
 TEST_CASE("fault specs parse rates, one-shot lines and values", "[sim][faults]") {
-  auto spec = parse_faults("corrupt=0.001, lost_ok=0.0005,resend=0.0002,stall@5000:3,disconnect@20000,thermal_runaway@1000");
+  auto spec = parse_faults(
+      "corrupt=0.001, lost_ok=0.0005,resend=0.0002,stall@5000:3,disconnect@20000,thermal_runaway@1000");
   REQUIRE(spec);
   REQUIRE(spec->items.size() == 6);
   CHECK(spec->items[0].kind == FaultKind::Corrupt);

@@ -34,7 +34,8 @@ TEST_CASE("M109 reports the temperature every second while it heats, then acks",
   CHECK(std::is_sorted(temps.begin(), temps.end()));
   CHECK(temps.back() > 198);
   CHECK(count_prefix(seen, "echo:busy: processing") > 50);
-  CHECK(std::count_if(seen.begin(), seen.end(), [](const std::string& l) { return l.find("W:?") != std::string::npos; }) > 100);
+  CHECK(std::count_if(seen.begin(), seen.end(),
+                      [](const std::string& l) { return l.find("W:?") != std::string::npos; }) > 100);
   const auto st = sim.printer->status();
   CHECK(st.hotend_target_c == 200);
   CHECK(st.hotend_c == Approx(200).margin(1));
@@ -99,7 +100,8 @@ TEST_CASE("M112 halts the printer, it answers nothing until it is reset by reope
   SimFixture sim(fast_params());
   sim.client->send(1, "M109 S200");  // blocks the queue: only the emergency parser sees M112
   sim.client->write_raw("M112\n");
-  REQUIRE(sim.client->wait_for([](const std::string& l) { return l == "Error:Printer halted. kill() called!"; }, 10));
+  REQUIRE(sim.client->wait_for(
+      [](const std::string& l) { return l == "Error:Printer halted. kill() called!"; }, 10));
   sim.client->send(2, "M105");
   sim.client->write_raw("M105\n");
   CHECK_FALSE(sim.client->wait_for([](const std::string& l) { return starts_with(l, "ok"); }, 0.3));

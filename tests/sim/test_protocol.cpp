@@ -127,7 +127,7 @@ TEST_CASE("lines still on the wire after an error each cause another resend (pac
 
 TEST_CASE("oks come as queue slots free: the planner and the command ring fill", "[sim][pty]") {
   SimParams p = fast_params();
-  p.time_scale = 0.01;             // long moves: nothing finishes during the test
+  p.time_scale = 0.01;               // long moves: nothing finishes during the test
   p.printer.rx_buffer_bytes = 4096;  // room for the whole burst
   SimFixture sim(p);
   std::string burst;
@@ -140,7 +140,8 @@ TEST_CASE("oks come as queue slots free: the planner and the command ring fill",
     oks.push_back(*l);
   }
   // Each move that entered the planner was acked; P counts the free planner blocks down.
-  for (int i = 0; i < 15; ++i) CHECK(starts_with(oks[i], "ok N" + std::to_string(i + 1) + " P" + std::to_string(14 - i) + " "));
+  for (int i = 0; i < 15; ++i)
+    CHECK(starts_with(oks[i], "ok N" + std::to_string(i + 1) + " P" + std::to_string(14 - i) + " "));
   const auto st = sim.printer->status();
   CHECK(st.planner_length == 15);
   CHECK(st.queue_length == 4);
@@ -170,6 +171,7 @@ TEST_CASE("the RX buffer drops what overflows it when the host sends too much", 
   for (int i = 0; i < 15; ++i)
     REQUIRE(sim.client->wait_for([](const std::string& s) { return starts_with(s, "ok"); }, 10));
   // 15 in the planner, 4 in the ring, 128 bytes in RX; the rest fell on the floor.
-  for (int i = 0; i < 100 && sim.printer->record().summary.rx_bytes_dropped == 0; ++i) sim.client->read_line(0.01);
+  for (int i = 0; i < 100 && sim.printer->record().summary.rx_bytes_dropped == 0; ++i)
+    sim.client->read_line(0.01);
   CHECK(sim.printer->record().summary.rx_bytes_dropped > 0);
 }

@@ -3,8 +3,8 @@
 
 #include <catch2/catch.hpp>
 
-#include <csignal>
 #include <cmath>
+#include <csignal>
 #include <cstdlib>
 #include <fstream>
 #include <set>
@@ -102,14 +102,17 @@ void check_record_matches(const PrintRecord& rec, const std::vector<std::string>
 }  // namespace
 
 TEST_CASE("the bundled example is the generator's output", "[sim][record]") {
-  CHECK(read_file(std::string(MOLDCELL_SOURCE_DIR) + "/examples/gcode/ring.gcode") == generate_example_program());
+  CHECK(read_file(std::string(MOLDCELL_SOURCE_DIR) + "/examples/gcode/ring.gcode") ==
+        generate_example_program());
 }
 
 TEST_CASE("the print record of the bundled example equals its moves", "[sim][record][pty]") {
-  const auto program = program_commands(read_file(std::string(MOLDCELL_SOURCE_DIR) + "/examples/gcode/ring.gcode"));
+  const auto program =
+      program_commands(read_file(std::string(MOLDCELL_SOURCE_DIR) + "/examples/gcode/ring.gcode"));
   REQUIRE(program.size() > 500);
   SimParams p = fast_params();
-  const auto record_path = std::filesystem::temp_directory_path() / ("moldcell-sim-record-" + std::to_string(::getpid()) + ".jsonl");
+  const auto record_path = std::filesystem::temp_directory_path() /
+                           ("moldcell-sim-record-" + std::to_string(::getpid()) + ".jsonl");
   p.record_path = record_path;
   SimFixture sim(p);
   const StreamResult r = stream(*sim.client, program);
@@ -143,7 +146,8 @@ TEST_CASE("the print record of the bundled example equals its moves", "[sim][rec
   std::filesystem::remove(record_path);
 }
 
-TEST_CASE("a generated program of thousands of moves: record equality and trapezoid time", "[sim][record][pty][slow]") {
+TEST_CASE("a generated program of thousands of moves: record equality and trapezoid time",
+          "[sim][record][pty][slow]") {
   ExampleProgramParams e;
   e.segments = 90;
   e.layers = 16;
@@ -164,12 +168,14 @@ TEST_CASE("a generated program of thousands of moves: record equality and trapez
   CHECK(rec.summary.motion_time_s == Approx(reference).epsilon(0.01));
 }
 
-TEST_CASE("simulated time agrees with the reference under other limits and relative moves", "[sim][record][pty]") {
+TEST_CASE("simulated time agrees with the reference under other limits and relative moves",
+          "[sim][record][pty]") {
   // Short zig-zags (corners at every move), a slow Z axis and low accelerations.
   std::vector<std::string> program = {"M204 P600 T1500", "M83", "G1 Z0.2 F300"};
   for (int i = 0; i < 300; ++i) {
     const double x = 50 + (i % 2 ? 20 : 0) + 0.1 * i, y = 50 + 0.35 * i;
-    program.push_back("G1 X" + std::to_string(x) + " Y" + std::to_string(y) + " E0.05 F" + (i % 3 ? "3000" : "1800"));
+    program.push_back("G1 X" + std::to_string(x) + " Y" + std::to_string(y) + " E0.05 F" +
+                      (i % 3 ? "3000" : "1800"));
     if (i % 50 == 49) program.push_back("G1 Z" + std::to_string(0.2 + 0.2 * (i / 50 + 1)) + " E-0.4 F600");
   }
   program.push_back("G91");
@@ -233,7 +239,8 @@ struct SimProcess {
 
 }  // namespace
 
-TEST_CASE("moldcell sim prints the pty path, serves it, and writes the record on SIGTERM", "[sim][cli][pty]") {
+TEST_CASE("moldcell sim prints the pty path, serves it, and writes the record on SIGTERM",
+          "[sim][cli][pty]") {
   const auto record_path =
       std::filesystem::temp_directory_path() / ("moldcell-sim-cli-" + std::to_string(::getpid()) + ".jsonl");
   std::filesystem::remove(record_path);

@@ -72,7 +72,8 @@ Result<void> write_json_file(const nlohmann::json& j, const std::filesystem::pat
 template <class T>
 Result<T> read_config(const nlohmann::json& j, const std::string& context) {
   T value{};
-  auto r = apply_json(j, [&](FieldVisitor& v) { describe(value, v); }, context);
+  auto r = apply_json(
+      j, [&](FieldVisitor& v) { describe(value, v); }, context);
   if (!r) return tl::unexpected(r.error());
   return value;
 }

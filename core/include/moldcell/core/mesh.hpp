@@ -16,8 +16,8 @@ namespace moldcell::core {
 using Triangle = std::array<std::uint32_t, 3>;
 
 struct Mesh {
-  std::vector<Vec3> vertices;        ///< positions, mm
-  std::vector<Triangle> triangles;   ///< counter-clockwise seen from outside for a solid
+  std::vector<Vec3> vertices;       ///< positions, mm
+  std::vector<Triangle> triangles;  ///< counter-clockwise seen from outside for a solid
 
   bool empty() const { return triangles.empty(); }
 };

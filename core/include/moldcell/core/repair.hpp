@@ -57,8 +57,8 @@ struct RepairResult {
   MeshReport before;
   MeshReport after;
   bool voxel_remeshed = false;
-  double voxel_size_mm = 0;       ///< when voxel_remeshed
-  double voxel_volume_mm3 = 0;    ///< the level set's own volume estimate, when voxel_remeshed
+  double voxel_size_mm = 0;         ///< when voxel_remeshed
+  double voxel_volume_mm3 = 0;      ///< the level set's own volume estimate, when voxel_remeshed
   std::size_t local_faces_cut = 0;  ///< faces cut out and refilled around self-intersections
   /// Two-sided distance between input and output (hausdorff_distance), mm; −1 when not measured
   /// (an input without a face of nonzero area).

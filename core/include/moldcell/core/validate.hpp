@@ -32,12 +32,12 @@ void describe(ValidateParams& p, FieldVisitor& v);
 struct ShellReport {
   std::size_t triangles = 0;
   std::size_t vertices = 0;
-  bool closed = false;       ///< every edge has exactly two faces of this shell
-  bool oriented = false;     ///< every edge is used once in each direction
-  int genus = -1;            ///< (2 − χ)/2, only for closed, manifold, oriented shells; −1 otherwise
-  double volume_mm3 = 0;     ///< signed; negative: the shell faces inward
+  bool closed = false;    ///< every edge has exactly two faces of this shell
+  bool oriented = false;  ///< every edge is used once in each direction
+  int genus = -1;         ///< (2 − χ)/2, only for closed, manifold, oriented shells; −1 otherwise
+  double volume_mm3 = 0;  ///< signed; negative: the shell faces inward
   double area_mm2 = 0;
-  int enclosed_by = -1;      ///< index of the innermost shell containing this one, −1 if none
+  int enclosed_by = -1;        ///< index of the innermost shell containing this one, −1 if none
   bool internal_void = false;  ///< an inward-facing shell inside another: a sealed cavity
   /// False when the nesting test could not decide whether a closed shell encloses this one (every
   /// ray from it grazed an edge or ran along a face); then enclosed_by and internal_void are unknown.
@@ -73,13 +73,13 @@ struct MeshReport {
   std::size_t largest_hole_edges = 0;
   double largest_hole_perimeter_mm = 0;
   double largest_hole_area_mm2 = 0;
-  std::size_t unfillable_holes = 0;      ///< holes over max_hole_edges or max_hole_area_rel
-  std::size_t nonmanifold_edges = 0;     ///< edges with more than two faces
-  std::size_t nonmanifold_vertices = 0;  ///< vertices whose faces form more than one fan
-  std::size_t inconsistent_edges = 0;    ///< manifold edges whose two faces disagree on orientation
-  std::size_t degenerate_repeated = 0;   ///< faces that repeat a vertex index
-  std::size_t degenerate_zero_area = 0;  ///< faces with distinct indices but (near) zero area
-  std::size_t duplicate_faces = 0;       ///< faces with the same vertex set as an earlier face
+  std::size_t unfillable_holes = 0;        ///< holes over max_hole_edges or max_hole_area_rel
+  std::size_t nonmanifold_edges = 0;       ///< edges with more than two faces
+  std::size_t nonmanifold_vertices = 0;    ///< vertices whose faces form more than one fan
+  std::size_t inconsistent_edges = 0;      ///< manifold edges whose two faces disagree on orientation
+  std::size_t degenerate_repeated = 0;     ///< faces that repeat a vertex index
+  std::size_t degenerate_zero_area = 0;    ///< faces with distinct indices but (near) zero area
+  std::size_t duplicate_faces = 0;         ///< faces with the same vertex set as an earlier face
   long long self_intersecting_pairs = -1;  ///< −1 when not checked
   bool closed = false;
   bool manifold = false;
@@ -102,7 +102,8 @@ struct MeshReport {
 
 /// Computes the report. Never fails on bad geometry (that is what it reports); errors only
 /// for Cancelled. `progress` may be null.
-Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params = {}, Progress* progress = nullptr);
+Result<MeshReport> validate(const Mesh& mesh, const ValidateParams& params = {},
+                            Progress* progress = nullptr);
 
 /// Closed shells whose |volume_mm3| is below `min_volume_mm3` (indices into report.shells,
 /// ascending): debris such as the zero-volume bits a voxel rebuild can leave at thin tips, which
@@ -122,7 +123,7 @@ std::string format_report(const MeshReport& report, const std::string& name);
 Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress = nullptr);
 /// The intersecting face pairs themselves (indices into mesh.triangles), as counted above.
 /// Errors: Internal, Cancelled.
-Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs(const Mesh& mesh,
-                                                                                      Progress* progress = nullptr);
+Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs(
+    const Mesh& mesh, Progress* progress = nullptr);
 
 }  // namespace moldcell::core

@@ -127,7 +127,8 @@ class Journal {
   /// Opens or creates the journal. Errors: Io (cannot create/open; an existing file that is not a
   /// journal — 0 bytes, corrupt, another database — is refused, never started afresh), Device
   /// when `exclusive` and another controller holds the lock (the message names it and its pid).
-  static core::Result<std::unique_ptr<Journal>> open(const std::filesystem::path& path, JournalParams params = {});
+  static core::Result<std::unique_ptr<Journal>> open(const std::filesystem::path& path,
+                                                     JournalParams params = {});
   /// Flushes pending acknowledgements and closes.
   ~Journal();
   Journal(const Journal&) = delete;
@@ -159,7 +160,8 @@ class Journal {
                                 const std::string& message);
   /// Sets next_index and last_line_number exactly (recovery, after the printer said where it is).
   /// Durable on return. Errors: Io.
-  core::Result<void> set_position(const std::string& name, std::size_t next_index, std::int64_t last_line_number);
+  core::Result<void> set_position(const std::string& name, std::size_t next_index,
+                                  std::int64_t last_line_number);
 
   /// The session numbered wire line `line_number` for itself while streaming job `name` (a
   /// poll, a recovery M105): it is not a command of the job, so recovery must not count it.

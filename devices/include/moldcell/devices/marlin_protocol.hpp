@@ -31,28 +31,28 @@ std::string clean_line(std::string_view raw, bool* had_nul = nullptr);
 std::vector<std::string> split_glued(std::string_view line);
 
 enum class ResponseKind {
-  Ok,           ///< `ok`, `ok 12`, `ok N12 P15 B3`, `ok T:...`
-  Resend,       ///< `Resend: n`, `Resend:n`, `Resend: N:n`, `rs n`, `rs Nn ...`
-  Error,        ///< `Error:...`, `!! ...`, `fatal:...`
-  Busy,         ///< `echo:busy: processing`, `busy:...`
-  Wait,         ///< `wait` (Marlin NO_TIMEOUTS)
-  Start,        ///< `start` (the firmware booted)
-  Temperature,  ///< an autoreport / heating line `T:... B:...` without ok
-  FirmwareInfo, ///< `FIRMWARE_NAME:...` (M115)
-  Capability,   ///< `Cap:NAME:0|1`
-  Action,       ///< `//action:<name> ...`
-  Other,        ///< echo:, Unknown command, SD messages, debug text
+  Ok,            ///< `ok`, `ok 12`, `ok N12 P15 B3`, `ok T:...`
+  Resend,        ///< `Resend: n`, `Resend:n`, `Resend: N:n`, `rs n`, `rs Nn ...`
+  Error,         ///< `Error:...`, `!! ...`, `fatal:...`
+  Busy,          ///< `echo:busy: processing`, `busy:...`
+  Wait,          ///< `wait` (Marlin NO_TIMEOUTS)
+  Start,         ///< `start` (the firmware booted)
+  Temperature,   ///< an autoreport / heating line `T:... B:...` without ok
+  FirmwareInfo,  ///< `FIRMWARE_NAME:...` (M115)
+  Capability,    ///< `Cap:NAME:0|1`
+  Action,        ///< `//action:<name> ...`
+  Other,         ///< echo:, Unknown command, SD messages, debug text
 };
 
 enum class ErrorClass {
   None,
-  CommResend,     ///< line number / checksum error: a Resend follows
-  CommNoResend,   ///< `No Line Number with checksum`: no resend comes; simulate an ok
-  Sd,             ///< SD card error: ignored by the stream
-  UnknownCommand, ///< logged, not fatal
-  Fatal,          ///< kill(), thermal runaway, MINTEMP/MAXTEMP, heating failed, fatal:
-  Stopped,        ///< `Printer stopped due to errors ... M999`
-  Unknown,        ///< any other error: the job fails (OctoPrint's default is to disconnect)
+  CommResend,      ///< line number / checksum error: a Resend follows
+  CommNoResend,    ///< `No Line Number with checksum`: no resend comes; simulate an ok
+  Sd,              ///< SD card error: ignored by the stream
+  UnknownCommand,  ///< logged, not fatal
+  Fatal,           ///< kill(), thermal runaway, MINTEMP/MAXTEMP, heating failed, fatal:
+  Stopped,         ///< `Printer stopped due to errors ... M999`
+  Unknown,         ///< any other error: the job fails (OctoPrint's default is to disconnect)
 };
 
 struct Temperatures {
@@ -61,15 +61,15 @@ struct Temperatures {
 
 struct Response {
   ResponseKind kind = ResponseKind::Other;
-  std::string text;                       ///< the cleaned line
-  std::optional<std::uint64_t> ok_line;   ///< N of `ok N..` / `ok 12`
-  std::optional<int> planner_free;        ///< P of ADVANCED_OK
-  std::optional<int> buffer_free;         ///< B of ADVANCED_OK
-  std::uint64_t resend_line = 0;          ///< for Resend
+  std::string text;                      ///< the cleaned line
+  std::optional<std::uint64_t> ok_line;  ///< N of `ok N..` / `ok 12`
+  std::optional<int> planner_free;       ///< P of ADVANCED_OK
+  std::optional<int> buffer_free;        ///< B of ADVANCED_OK
+  std::uint64_t resend_line = 0;         ///< for Resend
   ErrorClass error_class = ErrorClass::None;
-  Temperatures temperatures;              ///< from `T:`/`B:` fields (ok or autoreport)
-  std::string name;                       ///< Capability name, Action name
-  bool flag = false;                      ///< Capability value
+  Temperatures temperatures;  ///< from `T:`/`B:` fields (ok or autoreport)
+  std::string name;           ///< Capability name, Action name
+  bool flag = false;          ///< Capability value
 };
 
 /// Parses one cleaned response line.
@@ -136,10 +136,10 @@ inline constexpr std::int64_t kHostTag = -1;
 
 /// One line for the wire.
 struct Outgoing {
-  std::string bytes;           ///< exact bytes, newline included
-  std::uint64_t line = 0;      ///< its line number
-  std::int64_t tag = 0;        ///< >= 0: a job command index; < 0: a host command id
-  bool retransmission = false; ///< re-sent from the history
+  std::string bytes;            ///< exact bytes, newline included
+  std::uint64_t line = 0;       ///< its line number
+  std::int64_t tag = 0;         ///< >= 0: a job command index; < 0: a host command id
+  bool retransmission = false;  ///< re-sent from the history
 };
 
 struct ProtocolEvent {
@@ -241,31 +241,31 @@ class HostProtocol {
 
   ProtocolParams params_;
   std::deque<Queued> queue_;
-  std::deque<HistoryEntry> history_;   ///< exact bytes of lines [history_base_, next_line_)
+  std::deque<HistoryEntry> history_;  ///< exact bytes of lines [history_base_, next_line_)
   std::uint64_t history_base_ = 0;
-  std::deque<Sent> in_flight_;         ///< sent, not yet acknowledged, oldest first
+  std::deque<Sent> in_flight_;  ///< sent, not yet acknowledged, oldest first
   std::size_t bytes_in_flight_ = 0;
-  std::uint64_t next_line_ = 0;        ///< number the next new line gets
-  std::uint64_t resend_from_ = 0;      ///< next history line to retransmit (== next_line_: none)
-  std::uint64_t acked_through_ = 0;    ///< lines < this are acknowledged
+  std::uint64_t next_line_ = 0;      ///< number the next new line gets
+  std::uint64_t resend_from_ = 0;    ///< next history line to retransmit (== next_line_: none)
+  std::uint64_t acked_through_ = 0;  ///< lines < this are acknowledged
   bool numbering_started_ = false;
 
   bool advanced_ok_ = false;
   bool advanced_ok_broken_ = false;
-  int buffer_free_ = -1;               ///< B of the last ADVANCED_OK (-1: none yet)
-  int extra_credit_ = 0;               ///< 1: one line beyond the window (timeout, wait); reset by an ok
+  int buffer_free_ = -1;  ///< B of the last ADVANCED_OK (-1: none yet)
+  int extra_credit_ = 0;  ///< 1: one line beyond the window (timeout, wait); reset by an ok
 
   bool awaiting_resend_ok_ = false;
-  bool have_stale_resend_ = false;     ///< a Resend older than the history, fatal unless `start` follows
+  bool have_stale_resend_ = false;  ///< a Resend older than the history, fatal unless `start` follows
   std::uint64_t stale_resend_ = 0;
   double stale_resend_deadline_ = 0;
   double resend_ok_deadline_ = 0;
   std::uint64_t last_resend_ = 0;
   bool have_last_resend_ = false;
   int same_resend_count_ = 0;
-  std::uint64_t echoes_left_ = 0;      ///< duplicate Resend echoes still expected from the cascade
-  bool error_since_resend_ = false;   ///< an Error: line arrived since the last accepted Resend
-  bool last_error_line_number_ = false; ///< that error was a line-number error (a cascade echo)
+  std::uint64_t echoes_left_ = 0;        ///< duplicate Resend echoes still expected from the cascade
+  bool error_since_resend_ = false;      ///< an Error: line arrived since the last accepted Resend
+  bool last_error_line_number_ = false;  ///< that error was a line-number error (a cascade echo)
   /// Character counting: oks still to come for lines the firmware took that are not ours (the
   /// tail of a line cut by an RX flush, answered `Unknown command` and then `ok`): not counted.
   int foreign_oks_ = 0;

@@ -111,7 +111,9 @@ class JobObserver {
   virtual ~JobObserver() = default;
   /// Command `index` (into program.commands) was acknowledged (see the top of this file) as wire
   /// line number `line_number`. Called exactly once per acknowledged command, in increasing order.
-  virtual void on_acknowledged(std::size_t index, std::uint64_t line_number) { (void)index, (void)line_number; }
+  virtual void on_acknowledged(std::size_t index, std::uint64_t line_number) {
+    (void)index, (void)line_number;
+  }
   /// At most a few times a second, and once at the end.
   virtual void on_progress(const JobProgress& progress) { (void)progress; }
   /// New temperatures arrived.
@@ -143,19 +145,19 @@ enum class JobState {
 std::string_view to_string(JobState state);
 
 struct JobStats {
-  std::uint64_t lines_sent = 0;        ///< numbered lines written, retransmissions included
-  std::uint64_t bytes_sent = 0;        ///< bytes written
-  std::uint64_t resends_requested = 0; ///< Resend/rs requests acted on
-  std::uint64_t resends_ignored = 0;   ///< duplicate or stale Resend requests collapsed
+  std::uint64_t lines_sent = 0;         ///< numbered lines written, retransmissions included
+  std::uint64_t bytes_sent = 0;         ///< bytes written
+  std::uint64_t resends_requested = 0;  ///< Resend/rs requests acted on
+  std::uint64_t resends_ignored = 0;    ///< duplicate or stale Resend requests collapsed
   std::uint64_t lines_retransmitted = 0;
-  std::uint64_t timeouts = 0;          ///< communication or ok timeouts handled
-  std::uint64_t busy_lines = 0;        ///< `busy:` keepalives seen
-  std::uint64_t errors_reported = 0;   ///< `Error:`/`!!` lines seen
-  std::size_t max_lines_in_flight = 0; ///< the largest number of unacknowledged lines on the wire
-  std::size_t max_bytes_in_flight = 0; ///< the largest number of unacknowledged bytes on the wire
-  std::uint64_t foreign_oks = 0;       ///< oks of lines not ours (RX-flush fragments), not counted
-  bool send_ahead = false;             ///< send-ahead (ADVANCED_OK or character counting) at the end
-  bool char_counting = false;          ///< that send-ahead counted characters (no ADVANCED_OK)
+  std::uint64_t timeouts = 0;           ///< communication or ok timeouts handled
+  std::uint64_t busy_lines = 0;         ///< `busy:` keepalives seen
+  std::uint64_t errors_reported = 0;    ///< `Error:`/`!!` lines seen
+  std::size_t max_lines_in_flight = 0;  ///< the largest number of unacknowledged lines on the wire
+  std::size_t max_bytes_in_flight = 0;  ///< the largest number of unacknowledged bytes on the wire
+  std::uint64_t foreign_oks = 0;        ///< oks of lines not ours (RX-flush fragments), not counted
+  bool send_ahead = false;              ///< send-ahead (ADVANCED_OK or character counting) at the end
+  bool char_counting = false;           ///< that send-ahead counted characters (no ADVANCED_OK)
 };
 
 /// A job command the firmware answered with `Unknown command`.

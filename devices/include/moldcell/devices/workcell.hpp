@@ -7,7 +7,8 @@
 // Workcell file (every key documented in configs/workcell/README.md):
 //   { "name": "bench",
 //     "journal": "bench.journal.sqlite",            (relative to the file; default <file>.journal.sqlite)
-//     "printers": [ { "name": "mk3", "port": "/dev/serial/by-id/usb-Prusa...", "profile": "../printers/x.json",
+//     "printers": [ { "name": "mk3", "port": "/dev/serial/by-id/usb-Prusa...", "profile":
+//     "../printers/x.json",
 //                     "material": "PLA" },
 //                   { "name": "sim-a", "sim": { "time_scale": 50, "faults": "" }, "profile": "...",
 //                     "material": "PLA", "continuous": true } ],
@@ -168,7 +169,7 @@ std::string fit_problem(const WorkcellJob& job, const WorkcellPrinter& printer);
 
 /// Job indices each printer could take, and the jobs no printer fits (with every printer's reason).
 struct FitPlan {
-  std::vector<std::vector<std::size_t>> candidates;  ///< per printer, in queue order
+  std::vector<std::vector<std::size_t>> candidates;        ///< per printer, in queue order
   std::vector<std::pair<std::size_t, std::string>> unfit;  ///< job index, reason
 };
 FitPlan plan_fits(const Workcell& cell);
@@ -290,9 +291,9 @@ struct CancelTicket {
 /// job is cancelled at once. Errors: FileNotFound (no journal), InvalidArgument (no such job,
 /// nothing printing on that printer, the job already ended, or neither or both of job and printer
 /// given), Io.
-core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& journal_path, const std::string& job,
-                                                  const std::string& printer,
-                                                  const std::string& reason = "cancelled by the user");
+core::Result<CancelTicket> request_workcell_cancel(const std::filesystem::path& journal_path,
+                                                   const std::string& job, const std::string& printer,
+                                                   const std::string& reason = "cancelled by the user");
 
 /// The outcome of a recovery probe (exposed for tests and `workcell status --probe`).
 struct ProbeResult {
@@ -305,7 +306,7 @@ struct ProbeResult {
 };
 /// Asks a printer for its last accepted line number without disturbing it (see the policy
 /// above). `probe_line` must exceed any number sent before. Errors: FileNotFound, Device.
-core::Result<ProbeResult> probe_last_line(const std::string& port, int baud, bool dtr, std::int64_t probe_line,
-                                          double timeout_s);
+core::Result<ProbeResult> probe_last_line(const std::string& port, int baud, bool dtr,
+                                          std::int64_t probe_line, double timeout_s);
 
 }  // namespace moldcell::devices

@@ -23,7 +23,7 @@ void describe(AnalysisSurfaceParams& p, core::FieldVisitor& v);
 struct AnalysisSurface {
   core::Mesh mesh;
   double target_edge_mm = 0;
-  double mean_edge_mm = 0;        ///< of the result
+  double mean_edge_mm = 0;  ///< of the result
   bool decimated = false;
   /// True when decimation was tried but created self-intersections, so the input is used.
   bool decimation_rejected = false;

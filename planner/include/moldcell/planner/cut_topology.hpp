@@ -23,18 +23,18 @@ namespace moldcell::planner {
 
 struct PieceTopology {
   std::size_t vertices = 0;
-  std::size_t tets = 0;      ///< tets of the piece that no membrane crosses
+  std::size_t tets = 0;  ///< tets of the piece that no membrane crosses
   bool touches_hull = false;
-  int b1 = 0;                ///< handles (loops that cannot be contracted in the piece)
-  int b2 = 0;                ///< enclosed voids: shells of M or membrane blisters wrapped whole
+  int b1 = 0;  ///< handles (loops that cannot be contracted in the piece)
+  int b2 = 0;  ///< enclosed voids: shells of M or membrane blisters wrapped whole
 };
 
 struct CutTopology {
   std::vector<PieceTopology> pieces;  ///< by size, largest first
   /// Every piece is connected by construction; these summarise the pass criterion.
-  int pieces_with_handles = 0;        ///< b1 > 0
-  int pieces_off_shell = 0;           ///< no contact with ∂H (floating silicone)
-  int pieces_with_voids = 0;          ///< b2 > 0 (silicone enclosing a void)
+  int pieces_with_handles = 0;  ///< b1 > 0
+  int pieces_off_shell = 0;     ///< no contact with ∂H (floating silicone)
+  int pieces_with_voids = 0;    ///< b2 > 0 (silicone enclosing a void)
   /// Pieces without a single whole tet: points whose every edge is cut, a crumb of less than
   /// one tet of silicone wrapped in membranes. Listed in `pieces` but not in the counts above.
   int crumbs = 0;

@@ -99,7 +99,8 @@ struct MarchingCase {
 };
 
 /// The three edges of face f (the face opposite corner f), in kTetEdges numbering.
-inline constexpr std::array<std::array<int, 3>, 4> kTetFaceEdges{{{3, 4, 5}, {1, 2, 5}, {0, 2, 4}, {0, 1, 3}}};
+inline constexpr std::array<std::array<int, 3>, 4> kTetFaceEdges{
+    {{3, 4, 5}, {1, 2, 5}, {0, 2, 4}, {0, 1, 3}}};
 inline constexpr int kTetCentre = 10;
 inline constexpr int kLocalVertexCount = 11;
 

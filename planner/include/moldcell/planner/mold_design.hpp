@@ -31,13 +31,13 @@ struct CastQuantity {
   double mass_g = 0;    ///< volume × density
   double part_a_g = 0;  ///< mass × ratio / (ratio + 1)
   double part_b_g = 0;
-  double mix_g = 0;     ///< mass with the material's waste allowance, to mix
+  double mix_g = 0;  ///< mass with the material's waste allowance, to mix
 };
 
 struct MoldDesign {
   MoldSolids solids;
   MoldChecks checks;
-  Removability removability;            ///< M1, from the cut layout
+  Removability removability;             ///< M1, from the cut layout
   std::array<CastQuantity, 2> silicone;  ///< per piece
   CastQuantity resin;                    ///< the cast, channels up to the shell's top included
   double model_volume_ml = 0;
@@ -52,8 +52,8 @@ CastQuantity cast_quantity(double volume_mm3, const core::CastingMaterialProfile
 /// Errors: those of build_mold_solids and check_mold, Cancelled.
 core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& layout, const PlanParams& params,
                                    const core::CastingMaterialProfile& silicone,
-                                   const core::CastingMaterialProfile& resin, const core::PrinterProfile& printer,
-                                   core::Progress& progress);
+                                   const core::CastingMaterialProfile& resin,
+                                   const core::PrinterProfile& printer, core::Progress& progress);
 
 /// The "mold" section of plan.json: parts (file, volume, bbox, print placement, fit), channels
 /// per silicone piece, pour directions, quantities, checks, removability, times, warnings.

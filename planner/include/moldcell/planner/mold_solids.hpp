@@ -39,10 +39,11 @@ namespace moldcell::planner {
 
 /// What a channel is for.
 enum class ChannelKind : std::uint8_t {
-  ResinSprue = 0,      ///< resin pour: from M's top along the resin direction out through silicone and shell
-  ResinVent = 1,       ///< air out of a trapped maximum of M (resin casting)
-  SiliconeFunnel = 2,  ///< silicone pour into container i: from the cavity's top out through shell_i / metamold_i
-  SiliconeVent = 3,    ///< air out of a trapped maximum of silicone cavity i
+  ResinSprue = 0,  ///< resin pour: from M's top along the resin direction out through silicone and shell
+  ResinVent = 1,   ///< air out of a trapped maximum of M (resin casting)
+  SiliconeFunnel =
+      2,  ///< silicone pour into container i: from the cavity's top out through shell_i / metamold_i
+  SiliconeVent = 3,  ///< air out of a trapped maximum of silicone cavity i
 };
 std::string_view to_string(ChannelKind kind);
 
@@ -70,7 +71,8 @@ struct Placement {
   core::Vec3 offset{};
   core::Vec3 apply(const core::Vec3& p) const {
     const core::Vec3 q = p - centre;
-    return core::Vec3{core::dot(rotation[0], q), core::dot(rotation[1], q), core::dot(rotation[2], q)} + offset;
+    return core::Vec3{core::dot(rotation[0], q), core::dot(rotation[1], q), core::dot(rotation[2], q)} +
+           offset;
   }
 };
 
@@ -135,9 +137,9 @@ void describe(MoldSolidParams& p, core::FieldVisitor& v);
 
 /// One printed or cast part.
 struct MoldPart {
-  std::string name;       ///< "shell_1", "metamold_2", "silicone_1", ...
-  core::Mesh mesh;        ///< in the model's frame (assembled)
-  Placement print;        ///< model frame → print frame (on the bed, z up, min z = 0)
+  std::string name;  ///< "shell_1", "metamold_2", "silicone_1", ...
+  core::Mesh mesh;   ///< in the model's frame (assembled)
+  Placement print;   ///< model frame → print frame (on the bed, z up, min z = 0)
   double volume_mm3 = 0;
   core::BBox bbox;        ///< in the model's frame
   core::BBox print_bbox;  ///< in the print frame
@@ -155,11 +157,11 @@ struct AirTrap {
 };
 
 struct PourPlan {
-  core::Vec3 direction;      ///< "up" while pouring (unit)
-  core::Vec3 tilt_axis;      ///< unit, ⟂ direction
+  core::Vec3 direction;  ///< "up" while pouring (unit)
+  core::Vec3 tilt_axis;  ///< unit, ⟂ direction
   double tilt_deg = 0;
-  double score_mm2 = 0;      ///< trapped-air score of `direction`
-  core::Vec3 pour_point;     ///< the cavity's top: where the funnel or sprue starts
+  double score_mm2 = 0;   ///< trapped-air score of `direction`
+  core::Vec3 pour_point;  ///< the cavity's top: where the funnel or sprue starts
   std::vector<AirTrap> traps;
 };
 
@@ -181,8 +183,8 @@ struct MoldSolids {
   /// metamold_2, silicone_1, silicone_2 (index k of each pair goes with silicone piece k).
   std::array<MoldPart, 2> shell, metamold, silicone;
   std::vector<Channel> channels;
-  core::Vec3 lift_axis;   ///< shell_1 lifts off along +lift_axis, shell_2 along −lift_axis
-  PourPlan resin;         ///< the composite mold's pour; its direction is the prism axis
+  core::Vec3 lift_axis;  ///< shell_1 lifts off along +lift_axis, shell_2 along −lift_axis
+  PourPlan resin;        ///< the composite mold's pour; its direction is the prism axis
   std::array<PourPlan, 2> silicone_pour;
   double resin_score_plus_z_mm2 = 0;  ///< score of +Z on M, for comparison
   double silicone_angle_deg = 0;      ///< between the two silicone pour directions

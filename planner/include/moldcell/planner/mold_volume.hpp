@@ -59,7 +59,7 @@ struct MoldVolume {
   int object_shells = 0;
   std::size_t layer_seeds = 0;    ///< seed points of the boundary layers given to TetGen
   std::size_t lattice_seeds = 0;  ///< and of the lattice
-  double hull_diagonal_mm = 0;  ///< bounding-box diagonal of ∂H
+  double hull_diagonal_mm = 0;    ///< bounding-box diagonal of ∂H
   /// Least distance from M to ∂H as measured on the hull used (OffsetHull::clearance_mm): a lower
   /// bound for the membrane test. At least half the margin unless the finest hull grid could not
   /// keep it, and at most 1/cos(0.13π) ≈ 1.09 × the margin (the polytope is built just outside
@@ -86,7 +86,7 @@ OffsetHull offset_hull(const core::Mesh& object, double margin_mm, double edge_m
 /// each named, pointing to --repair), Unsupported (the lattice would need more than about 18
 /// million tets, estimated before the work: the message names the parameters to change),
 /// Internal (TetGen ran out of memory or failed), Cancelled.
-core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge_mm, const MoldVolumeParams& params,
-                                           core::Progress& progress);
+core::Result<MoldVolume> build_mold_volume(const core::Mesh& object, double edge_mm,
+                                           const MoldVolumeParams& params, core::Progress& progress);
 
 }  // namespace moldcell::planner

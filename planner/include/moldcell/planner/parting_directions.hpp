@@ -40,10 +40,10 @@ struct PartingDirectionParams {
 void describe(PartingDirectionParams& p, core::FieldVisitor& v);
 
 struct PartingDirections {
-  core::Vec3 d1, d2;                 ///< unit
-  double hidden_fraction_d1 = 0;     ///< area of M not visible along d1 / area of M
+  core::Vec3 d1, d2;              ///< unit
+  double hidden_fraction_d1 = 0;  ///< area of M not visible along d1 / area of M
   double hidden_fraction_d2 = 0;
-  double hidden_fraction_pair = 0;   ///< visible along neither
+  double hidden_fraction_pair = 0;  ///< visible along neither
   /// How head-on the pair sees M (the refinement's tie-break): Σ over the sample faces of area ×
   /// the larger cosine between the face normal and d1 or d2, counting a direction only where it
   /// sees the face (and a negative cosine as 0), / their total area. In [0, 1].
@@ -56,7 +56,8 @@ struct PartingDirections {
 std::vector<core::Vec3> direction_grid(int k);
 
 /// Errors: Cancelled, InvalidMesh (no area), InvalidArgument (no grid pair min_pair_angle_deg apart).
-core::Result<PartingDirections> parting_directions(const core::Mesh& object, const PartingDirectionParams& params,
+core::Result<PartingDirections> parting_directions(const core::Mesh& object,
+                                                   const PartingDirectionParams& params,
                                                    core::Progress& progress);
 
 }  // namespace moldcell::planner

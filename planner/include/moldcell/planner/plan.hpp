@@ -59,32 +59,33 @@ void describe(PlanParams& p, core::FieldVisitor& v);
 
 /// Figures that say whether the cut layout is good (DESIGN.md "What makes a mold good").
 struct PlanQuality {
-  CutTopology topology;                 ///< pieces after cutting along every membrane
-  double median_angle_deg = 0;          ///< angle at which membranes meet M (90 = perpendicular)
+  CutTopology topology;                     ///< pieces after cutting along every membrane
+  double median_angle_deg = 0;              ///< angle at which membranes meet M (90 = perpendicular)
   double median_angle_unweighted_deg = -1;  ///< the same with plain Euclidean paths; −1 if not run
-  std::size_t angle_samples = 0;        ///< membrane edges on M that entered the median
+  std::size_t angle_samples = 0;            ///< membrane edges on M that entered the median
   double membrane_area_mm2 = 0;
   /// membrane_area_mm2 by kind: the parting surface, the additional membranes of the paper's
   /// test, those the completion added (a face in a tet with both kinds of additional cut edges is
   /// shared out by their counts).
   double parting_area_mm2 = 0, additional_area_mm2 = 0, completion_area_mm2 = 0;
   double object_area_mm2 = 0;
-  double membrane_area_ratio = 0;       ///< membrane area / object area
+  double membrane_area_ratio = 0;  ///< membrane area / object area
   std::uint32_t membrane_patches = 0;
 };
 
 struct CutLayout {
-  core::Mesh analysis_surface;          ///< the M the volume was built on
+  core::Mesh analysis_surface;  ///< the M the volume was built on
   PartingDirections directions;
-  MoldVolume volume;                    ///< tets, boundary, hull sides
+  MoldVolume volume;  ///< tets, boundary, hull sides
   EdgeCuts cuts;
   VolumeLabels labels;
-  MembraneSurface membranes;            ///< smoothed
+  MembraneSurface membranes;  ///< smoothed
   PlanQuality quality;
   /// Wall time of each stage in order (they add up to the total). "tetrahedra" is the wait for
   /// TetGen after the direction search, which runs at the same time.
   std::vector<StageTime> times;
-  double tetrahedra_s = 0;  ///< wall time of the mold volume (seeds and TetGen), overlapping "parting directions"
+  double tetrahedra_s =
+      0;  ///< wall time of the mold volume (seeds and TetGen), overlapping "parting directions"
   /// Cut edges: parting surface, additional membranes from the paper's test (before pruning; see
   /// `completion` for what was pruned and added), and all edges of the volume.
   std::size_t parting_edges = 0, additional_edges = 0, edges = 0;

@@ -24,17 +24,18 @@ namespace moldcell::planner {
 
 /// Local tet edge numbering shared by every stage: edge e joins corners kTetEdges[e][0] and
 /// kTetEdges[e][1]: 0=(0,1) 1=(0,2) 2=(0,3) 3=(1,2) 4=(1,3) 5=(2,3).
-inline constexpr std::array<std::array<int, 2>, 6> kTetEdges{{{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}}};
+inline constexpr std::array<std::array<int, 2>, 6> kTetEdges{
+    {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}}};
 
 enum class PointKind : std::uint8_t { Interior = 0, Object = 1, Hull = 2 };
 
 struct TetVolume {
-  std::vector<core::Vec3> points;                     ///< mm
-  std::vector<std::array<std::uint32_t, 4>> tets;     ///< positively oriented
-  std::vector<std::uint8_t> point_kind;               ///< PointKind per point
+  std::vector<core::Vec3> points;                          ///< mm
+  std::vector<std::array<std::uint32_t, 4>> tets;          ///< positively oriented
+  std::vector<std::uint8_t> point_kind;                    ///< PointKind per point
   std::vector<std::array<std::uint32_t, 3>> object_faces;  ///< M, oriented out of the object
   std::vector<std::array<std::uint32_t, 3>> hull_faces;    ///< ∂H, oriented out of the hull
-  std::vector<std::uint8_t> hull_side;                ///< per hull face: 1 = ∂H1, 2 = ∂H2
+  std::vector<std::uint8_t> hull_side;                     ///< per hull face: 1 = ∂H1, 2 = ∂H2
 };
 
 /// The cut flags on the tet edges, per tet (an edge shared by several tets has the same flags in

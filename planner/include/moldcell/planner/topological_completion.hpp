@@ -54,13 +54,13 @@ void describe(CompletionParams& p, core::FieldVisitor& v);
 
 /// What the completion did (plan.json "completion"). Areas are the dual-area estimates above, mm².
 struct CompletionStats {
-  std::size_t paper_edges = 0;     ///< additional edges from the membrane test
-  std::size_t paper_patches = 0;   ///< their patches
+  std::size_t paper_edges = 0;    ///< additional edges from the membrane test
+  std::size_t paper_patches = 0;  ///< their patches
   double paper_area_mm2 = 0;
   /// Area of each of those patches / the object's surface area, largest first (what
   /// min_patch_area_rel is compared with).
   std::vector<double> patch_area_rel;
-  std::size_t pruned_edges = 0;    ///< of the paper_edges, un-cut as tiny patches
+  std::size_t pruned_edges = 0;  ///< of the paper_edges, un-cut as tiny patches
   std::size_t pruned_patches = 0;
   double pruned_area_mm2 = 0;
   std::size_t floating_pieces = 0;           ///< pieces off ∂H before the merge (crumbs included)

@@ -56,14 +56,14 @@ double trapezoid_time_s(double length_mm, double entry_mm_s, double nominal_mm_s
 
 /// One planned segment.
 struct Block {
-  Axes delta_mm{};             ///< X, Y, Z, E displacement (E after flow), mm
-  double length_mm = 0;        ///< XYZ length, or |ΔE| for E-only moves
-  double nominal_mm_s = 0;     ///< cruise speed after the axis limits
-  double accel_mm_s2 = 0;      ///< after the axis limits
-  double max_entry_mm_s = 0;   ///< the classic-jerk junction limit
-  double entry_mm_s = 0;       ///< planned entry speed
-  double exit_mm_s = 0;        ///< planned exit speed (valid once popped)
-  double duration_s = 0;       ///< trapezoid duration (valid once popped)
+  Axes delta_mm{};            ///< X, Y, Z, E displacement (E after flow), mm
+  double length_mm = 0;       ///< XYZ length, or |ΔE| for E-only moves
+  double nominal_mm_s = 0;    ///< cruise speed after the axis limits
+  double accel_mm_s2 = 0;     ///< after the axis limits
+  double max_entry_mm_s = 0;  ///< the classic-jerk junction limit
+  double entry_mm_s = 0;      ///< planned entry speed
+  double exit_mm_s = 0;       ///< planned exit speed (valid once popped)
+  double duration_s = 0;      ///< trapezoid duration (valid once popped)
 };
 
 /// Marlin's block buffer without the stepper: push segments, pop the head when the machine needs
