@@ -1241,7 +1241,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     const vdb::Probe wide_probe(*wide_hull);
 
     // Keys between the shell halves: cones on half 2 standing up into sockets of half 1, where
-    // the split surface crosses the most shell material.
+    // the split surface crosses the most shell material; each reaches down into half 2 along
+    // the lift axis.
     struct Key {
       Vec3d base;
     };
@@ -1301,7 +1302,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         const double t = rel.dot(lift_v);
         const double rho = (rel - lift_v * t).length();
         const double radius = r * (1 - 0.35 * std::clamp(t / hk, 0.0, 1.0));
-        best = std::min(best, std::max({rho - radius, -t - 1.0, t - hk}));
+        // No floor: where the split slants across the key's footprint, a key that ended below
+        // its base would leave half 1 a sliver under it, and neither half could move.
+        best = std::min(best, std::max(rho - radius, t - hk));
       }
       return best;
     };

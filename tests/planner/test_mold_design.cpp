@@ -199,11 +199,16 @@ TEST_CASE("the trefoil knot's mold passes every check", "[planner][mold][slow]")
   check_all(p);
 }
 
+// Valid parts, containers, no leak, the declared genus, and shells that lift off (keys where the
+// split slants across them once locked the two halves together).
+TEST_CASE("the linked tori's mold has valid parts and shells that lift off", "[planner][mold][slow]") {
+  const auto model = testing::load_model("procedural/linked_tori_hopf.stl");
+  check_design(plan_both(model, "hopf", mold_params()), model);
+}
+
 TEST_CASE("the linked tori's mold passes every check", "[planner][mold][slow][!mayfail]") {
   const auto model = testing::load_model("procedural/linked_tori_hopf.stl");
-  const auto p = plan_both(model, "hopf", mold_params());
-  check_design(p, model);
-  check_all(p);
+  check_all(plan_both(model, "hopf", mold_params()));
 }
 
 TEST_CASE("the molds of real scans pass every check", "[planner][mold][slow][!mayfail]") {
