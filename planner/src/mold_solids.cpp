@@ -1142,27 +1142,47 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     };
     for (int k = 0; k < 2; ++k) {
       const Vec3d f = vdb::to_vdb(core::normalized(out.silicone_pour[k].direction));
-      // The funnel: the highest hull point of piece k's side whose hull faces up.
+      // The funnel: the highest hull point of piece k's side whose hull faces up, with the
+      // funnel clear of the resin channels by a millimetre (it would cut through the metamold's
+      // pin for the sprue; both start at the top, as the directions nearly agree); where none
+      // is, the highest point, and a warning.
+      Channel funnel;
+      funnel.kind = ChannelKind::SiliconeFunnel;
+      funnel.container = k;
+      funnel.diameter_mm = std::min(params.silicone_funnel_diameter_mm, std::max(sprue_d, 3.0));
+      funnel.funnel_diameter_mm = std::max(params.funnel_top_diameter_mm, funnel.diameter_mm);
+      const double out_len = prism_box.diagonal();
+      auto clear_of_resin = [&](const Vec3d& from) {
+        const double r = 0.5 * funnel.funnel_diameter_mm + 1.0;
+        for (double t = 0; t < out_len; t += voxel) {
+          const Vec3d x = from + f * t;
+          for (const auto& ch : out.channels)
+            if (ch.container < 0 && channel_sdf(ch, x) < r) return false;
+          if (prism(x) > 1.0 && t > wall) break;
+        }
+        return true;
+      };
       double best = -1e300;
       Vec3d top;
-      for (int pass = 0; pass < 2 && best == -1e300; ++pass)
+      for (int pass = 0; pass < 3 && best == -1e300; ++pass)
         for (std::size_t fi = 0; fi < vol.hull_faces.size(); ++fi) {
           const auto& t = vol.hull_faces[fi];
           const core::Vec3 cen = (vol.points[t[0]] + vol.points[t[1]] + vol.points[t[2]]) * (1.0 / 3);
           if ((split(vdb::to_vdb(cen)) >= 0 ? 0 : 1) != k) continue;
           const Vec3d n = vdb::to_vdb(core::normalized(
               core::cross(vol.points[t[1]] - vol.points[t[0]], vol.points[t[2]] - vol.points[t[0]])));
-          if (pass == 0 && n.dot(f) < 0.3) continue;
+          if (pass != 1 && n.dot(f) < 0.3) continue;
           const double h = vdb::to_vdb(cen).dot(f);
-          if (h > best) best = h, top = vdb::to_vdb(cen);
+          if (h <= best) continue;
+          if (pass < 2 && !clear_of_resin(vdb::to_vdb(cen) - f * (0.5 * funnel.diameter_mm + voxel)))
+            continue;
+          best = h, top = vdb::to_vdb(cen);
         }
-      Channel funnel;
-      funnel.kind = ChannelKind::SiliconeFunnel;
-      funnel.container = k;
-      funnel.diameter_mm = std::min(params.silicone_funnel_diameter_mm, std::max(sprue_d, 3.0));
+      if (!clear_of_resin(top - f * (0.5 * funnel.diameter_mm + voxel)))
+        out.warnings.push_back(
+            fmt::format("silicone piece {}: its funnel cannot keep clear of the resin channels", k + 1));
       const Vec3d fs = top - f * (0.5 * funnel.diameter_mm + voxel);
       funnel.start = vdb::from_vdb(fs);
-      const double out_len = prism_box.diagonal();
       Vec3d fe = fs + f * out_len;
       // Stop a little outside the prism.
       for (double t = 0; t < out_len; t += voxel) {
@@ -1173,7 +1193,6 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         }
       }
       funnel.end = vdb::from_vdb(fe);
-      funnel.funnel_diameter_mm = std::max(params.funnel_top_diameter_mm, funnel.diameter_mm);
       funnel.funnel_length_mm = funnel_len;
       out.channels.push_back(funnel);
       const double sd = std::min(params.silicone_vent_diameter_mm, vent_d);

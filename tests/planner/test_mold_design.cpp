@@ -1,7 +1,9 @@
 // The printable mold (issue 9): solids, pour plan, quantities and the independent checks on the
 // procedural and real models, plus the files `moldcell plan` writes.
 
+#include <algorithm>
 #include <filesystem>
+#include <limits>
 
 #include <catch2/catch.hpp>
 
@@ -46,6 +48,19 @@ Planned plan_both(const core::Mesh& model, const std::string& name, const PlanPa
                           core::CastingMaterialProfile{}, big, none);
   if (!design) FAIL(design.error().message);
   return {std::move(*layout), std::move(*design)};
+}
+
+// Least distance between two segments (sampled along the first, exact to the second).
+double segment_distance(const core::Vec3& a0, const core::Vec3& a1, const core::Vec3& b0,
+                        const core::Vec3& b1) {
+  double best = std::numeric_limits<double>::infinity();
+  const core::Vec3 d = b1 - b0;
+  for (int i = 0; i <= 400; ++i) {
+    const core::Vec3 p = a0 + (a1 - a0) * (i / 400.0);
+    const double t = std::clamp(core::dot(p - b0, d) / std::max(core::dot(d, d), 1e-12), 0.0, 1.0);
+    best = std::min(best, core::norm(p - (b0 + d * t)));
+  }
+  return best;
 }
 
 std::string failures(const MoldDesign& d) {
@@ -102,6 +117,13 @@ void check_design(const Planned& p, const core::Mesh& model) {
   for (const auto& sh : s.shell) CHECK(sh.print_bbox.min.z == Approx(0).margin(1e-6));
   CHECK(std::count_if(s.channels.begin(), s.channels.end(),
                       [](const Channel& c) { return c.kind == ChannelKind::ResinSprue; }) == 1);
+  // A silicone funnel keeps clear of the resin channels (it would cut through the metamold's pin).
+  for (const auto& f : s.channels)
+    for (const auto& r : s.channels) {
+      if (f.kind != ChannelKind::SiliconeFunnel || r.container >= 0) continue;
+      INFO(to_string(f.kind) << " of piece " << f.container + 1 << " and " << to_string(r.kind));
+      CHECK(segment_distance(f.start, f.end, r.start, r.end) > 0.5 * (f.diameter_mm + r.diameter_mm));
+    }
   CHECK(core::norm(s.resin.direction) == Approx(1));
   CHECK(core::norm(s.lift_axis) == Approx(1));
 }
