@@ -58,20 +58,6 @@ constexpr int kPad = 3;  // free voxels around everything, so the outside is one
 // neither, which would open one-voxel gaps between parts.
 constexpr double kLatticeOffset[3] = {0.2371, 0.3813, 0.1597};
 
-std::string_view kind_name(ChannelKind kind) {
-  switch (kind) {
-    case ChannelKind::ResinSprue:
-      return "resin_sprue";
-    case ChannelKind::ResinVent:
-      return "resin_vent";
-    case ChannelKind::SiliconeFunnel:
-      return "silicone_funnel";
-    case ChannelKind::SiliconeVent:
-      return "silicone_vent";
-  }
-  return "unknown";
-}
-
 bool is_resin(ChannelKind kind) {
   return kind == ChannelKind::ResinSprue || kind == ChannelKind::ResinVent;
 }
@@ -1438,7 +1424,7 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
   }
   for (const auto& c : out.leak.channels)
     if (!c.connected)
-      f.push_back("resin channel " + std::to_string(c.index) + " (" + std::string(kind_name(c.kind)) +
+      f.push_back("resin channel " + std::to_string(c.index) + " (" + std::string(to_string(c.kind)) +
                   ") does not connect the cavity to the outside.");
   if (!out.cavity.pass) {
     const auto& c = out.cavity;
@@ -1511,7 +1497,7 @@ nlohmann::json to_json(const MoldChecks& c) {
   }
   nlohmann::json ch = nlohmann::json::array();
   for (const auto& x : c.leak.channels)
-    ch.push_back({{"index", x.index}, {"kind", kind_name(x.kind)}, {"connected", x.connected}});
+    ch.push_back({{"index", x.index}, {"kind", to_string(x.kind)}, {"connected", x.connected}});
   j["leak"] = {{"leak_voxels", c.leak.leak_voxels},
                {"leak_mm3", c.leak.leak_mm3},
                {"leak_point", vec_json(c.leak.leak_point)},
