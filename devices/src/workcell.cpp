@@ -345,10 +345,14 @@ std::string fit_problem(const WorkcellJob& job, const WorkcellPrinter& printer) 
   std::vector<std::string> why;
   if (!job.printer.empty() && job.printer != printer.name)
     why.push_back("the job is pinned to " + job.printer);
+  // The head may go as far beyond the bed as the profile's travel margin (the MK3S purges its
+  // nozzle at Y −3), as the preflight check allows.
   constexpr double tol = 0.5;
+  const double xy_tol = tol + std::max(0.0, p.travel_margin_mm);
   if (!n.part_extents.empty()) {
     const auto& b = n.part_extents;
-    if (b.min.x < -tol || b.min.y < -tol || b.max.x > p.bed_x_mm + tol || b.max.y > p.bed_y_mm + tol)
+    if (b.min.x < -xy_tol || b.min.y < -xy_tol || b.max.x > p.bed_x_mm + xy_tol ||
+        b.max.y > p.bed_y_mm + xy_tol)
       why.push_back(
           fmt::format("the part spans X {:.1f}..{:.1f} Y {:.1f}..{:.1f} mm, the bed is {:.0f} x {:.0f} mm",
                       b.min.x, b.max.x, b.min.y, b.max.y, p.bed_x_mm, p.bed_y_mm));

@@ -100,6 +100,17 @@ TEST_CASE("a printer fits a job when bed, nozzle and material all match", "[work
   CHECK(fit_problem(tall, mk3).find("tall") != std::string::npos);
 }
 
+TEST_CASE("a purge line within the printer's travel margin still fits the bed", "[workcell]") {
+  auto mk3 = printer("mk3", 210, 0.4, "PLA");
+  auto purged = job("purged", 100, 0.4, "PLA");
+  purged.needs.part_extents.extend({60, -3, 0.2});  // the MK3S purge line, in front of the bed
+  CHECK(fit_problem(purged, mk3).find("the bed is 210 x 210") != std::string::npos);
+  mk3.profile.travel_margin_mm = 4;
+  CHECK(fit_problem(purged, mk3).empty());
+  purged.needs.part_extents.extend({60, -6, 0.2});
+  CHECK(fit_problem(purged, mk3).find("the bed is 210 x 210") != std::string::npos);
+}
+
 TEST_CASE("the queue gives each printer the first queued job that fits it, once", "[workcell]") {
   Workcell cell;
   cell.printers = {printer("small", 120, 0.4, "PLA"), printer("big", 300, 0.4, "PLA"),
