@@ -75,6 +75,26 @@ void describe(CastingMaterialProfile& p, FieldVisitor& v) {
   v.field("waste_percent", p.waste_percent, {0, 200});
 }
 
+CastingMaterialProfile default_silicone() {
+  return {};
+}
+
+CastingMaterialProfile default_resin() {
+  CastingMaterialProfile r;
+  r.name = "Epoxy casting resin, slow cure (100A:45B by weight)";
+  r.kind = "resin";
+  r.density_g_cm3 = 1.12;
+  r.mix_ratio_a_per_b = 2.22;
+  r.pot_life_min = 45;
+  r.cure_time_min = 1440;
+  r.viscosity_mpas = 600;
+  r.shrinkage_percent = 0.5;
+  r.degas = true;
+  r.peak_exotherm_c = 50;
+  r.waste_percent = 10;
+  return r;
+}
+
 Result<PrinterProfile> load_printer_profile(const std::filesystem::path& path) {
   return load_config<PrinterProfile>(path);
 }

@@ -31,6 +31,11 @@ std::array<std::uint8_t, 3> membrane_colour(MembraneKind kind) {
   return {0, 90, 255};
 }
 
+nlohmann::json materials_report(const core::CastingMaterialProfile& silicone,
+                                const core::CastingMaterialProfile& resin) {
+  return {{"silicone", core::to_json(silicone)}, {"resin", core::to_json(resin)}};
+}
+
 namespace {
 
 using core::ErrorCode;

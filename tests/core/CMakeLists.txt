@@ -4,6 +4,7 @@ add_executable(core_tests
   test_validate.cpp
   test_repair.cpp
   test_config.cpp
+  test_profiles.cpp
   test_bad_corpus.cpp
   test_atomic_file.cpp
   test_render.cpp

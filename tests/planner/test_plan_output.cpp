@@ -1,4 +1,5 @@
-// cut_layout.ply and volume.vtu: written, then parsed back independently of the writer.
+// cut_layout.ply and volume.vtu: written, then parsed back independently of the writer; plan.json's
+// materials read back with the profile reader.
 #include <catch2/catch.hpp>
 
 #include <cstring>
@@ -11,7 +12,9 @@
 
 #include <unistd.h>
 
+#include <moldcell/core/config.hpp>
 #include <moldcell/core/mesh_io.hpp>
+#include <moldcell/core/profiles.hpp>
 #include <moldcell/planner/plan_output.hpp>
 
 #include "membrane_grid.hpp"
@@ -318,4 +321,40 @@ TEST_CASE("volume.vtu: unlabelled volumes leave the label arrays out, bad sizes 
   CHECK(write_volume_vtu(path, grid.volume, bad).error().code == core::ErrorCode::InvalidArgument);
   EdgeCuts cuts;
   CHECK(write_volume_vtu(path, grid.volume, {}, &cuts).error().code == core::ErrorCode::InvalidArgument);
+}
+
+TEST_CASE("plan.json materials: every profile field, read back by the profile reader", "[plan_output]") {
+  // Every field off its default, so that a field the report left out would read back as the
+  // default and differ.
+  core::CastingMaterialProfile silicone;
+  silicone.name = "Test silicone";
+  silicone.density_g_cm3 = 1.17;
+  silicone.mix_ratio_a_per_b = 10;
+  silicone.pot_life_min = 33;
+  silicone.cure_time_min = 360;
+  silicone.viscosity_mpas = 12000;
+  silicone.shrinkage_percent = 0.05;
+  silicone.degas = false;
+  silicone.peak_exotherm_c = 1;
+  silicone.waste_percent = 15;
+  core::CastingMaterialProfile resin = core::default_resin();
+  resin.name = "Test resin";
+  resin.pot_life_min = 7;
+  const nlohmann::json j = materials_report(silicone, resin);
+  REQUIRE(j.is_object());
+  CHECK(j.size() == 2);
+  for (const auto& [kind, want] : {std::pair{"silicone", silicone}, std::pair{"resin", resin}}) {
+    INFO(kind);
+    REQUIRE(j.contains(kind));
+    // The keys of the profile files, all of them.
+    CHECK(j[kind].size() == core::to_json(core::CastingMaterialProfile{}).size());
+    auto back = core::read_config<core::CastingMaterialProfile>(j[kind], kind);
+    REQUIRE(back);
+    CHECK(core::to_json(*back) == core::to_json(want));
+    CHECK(back->name == want.name);
+    CHECK(back->kind == kind);
+    CHECK(back->pot_life_min == want.pot_life_min);
+    CHECK(back->degas == want.degas);
+  }
+  CHECK(j["silicone"]["viscosity_mpas"] == 12000.0);
 }

@@ -95,9 +95,12 @@ struct FilamentProfile {
 };
 void describe(FilamentProfile& p, FieldVisitor& v);
 
-/// A two-part casting material: the silicone of the glove or the resin of the cast.
+/// A two-part casting material: the silicone of the glove or the resin of the cast. The defaults
+/// are the silicone `moldcell plan` assumes without --silicone, exactly
+/// configs/materials/silicone_platinum_25a.json (tests/core/test_profiles.cpp compares them field
+/// by field, so that the file and the built-in default cannot drift apart).
 struct CastingMaterialProfile {
-  std::string name = "Platinum silicone, Shore 25A";
+  std::string name = "Platinum-cure silicone rubber, Shore 25A (tin-free, 1A:1B)";
   /// "silicone" or "resin".
   std::string kind = "silicone";
   /// Mixed density, g/cm³.
@@ -109,7 +112,7 @@ struct CastingMaterialProfile {
   /// Time until it can be demolded, min.
   double cure_time_min = 240;
   /// Mixed viscosity, mPa·s (cP).
-  double viscosity_mpas = 3000;
+  double viscosity_mpas = 3500;
   /// Linear shrinkage, percent.
   double shrinkage_percent = 0.1;
   /// Vacuum degassing recommended before pouring.
@@ -120,6 +123,14 @@ struct CastingMaterialProfile {
   double waste_percent = 10;
 };
 void describe(CastingMaterialProfile& p, FieldVisitor& v);
+
+/// The silicone `moldcell plan` assumes without --silicone: CastingMaterialProfile's defaults,
+/// equal to configs/materials/silicone_platinum_25a.json.
+CastingMaterialProfile default_silicone();
+/// The resin `moldcell plan` assumes without --resin: the slow-cure epoxy of
+/// configs/materials/epoxy_resin.json (45 min pot life, leaving time to degas and pour a tilted
+/// mold; peak exotherm 50 °C, below PLA's heat deflection), equal to that file field by field.
+CastingMaterialProfile default_resin();
 
 using MaterialProfile = std::variant<FilamentProfile, CastingMaterialProfile>;
 

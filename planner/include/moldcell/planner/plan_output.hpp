@@ -14,11 +14,15 @@
 //   CellData: side (UInt8, 1 or 2), piece (Int32) if labelled; cut_mask and additional_mask
 //     (UInt8, the 6 edge bits in kTetEdges order) if cuts are given
 // Both are read back by read_cut_layout_ply / the tests, which check every count and label.
+// plan.json's "materials" — the casting materials the mold was planned with, see materials_report.
 
 #include <filesystem>
 
+#include <nlohmann/json.hpp>
+
 #include <moldcell/core/config.hpp>
 #include <moldcell/core/error.hpp>
+#include <moldcell/core/profiles.hpp>
 #include <moldcell/planner/membrane_mesh.hpp>
 #include <moldcell/planner/tet_volume.hpp>
 
@@ -43,6 +47,14 @@ core::Result<void> write_cut_layout_ply(const std::filesystem::path& path, const
 /// MembraneSurface (face_tet is not stored and comes back empty; patch_count is recomputed as
 /// max patch + 1). Errors: FileNotFound, Parse (not such a file, truncated, bad index).
 core::Result<MembraneSurface> read_cut_layout_ply(const std::filesystem::path& path);
+
+/// plan.json's "materials": {"silicone": {...}, "resin": {...}}, each the whole profile the mold
+/// was planned with under the keys of configs/materials/*.json (core::to_json), so that it reads
+/// back with core::read_config<core::CastingMaterialProfile> and a casting sheet or a second plan
+/// needs no profile file: pot life, cure time, degassing and exotherm travel with the masses
+/// they belong to.
+nlohmann::json materials_report(const core::CastingMaterialProfile& silicone,
+                                const core::CastingMaterialProfile& resin);
 
 /// Writes volume.vtu. Label arrays that are empty are left out; `cuts` may be null.
 /// Errors: InvalidArgument (a label or cut array of the wrong size, an index out of range),
