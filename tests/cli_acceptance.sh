@@ -27,13 +27,20 @@ printf '{"boards": 5}\n' >"$work/boards_type.json"
 printf '{"name": 5, "printers": [{"name": "a", "port": "/dev/null"}], "jobs": []}\n' >"$work/cell_type.json"
 printf '{"printers": [{"name": "a", "port": "/dev/null"}], "jobs": [], "journal": "folder"}\n' \
   >"$work/cell_journal.json"
+# Plan folders for `sheet`: plan.json a FIFO; plan.json with the mold stage's lift axis a string.
+mkdir "$work/plan_fifo" "$work/plan_type"
+mkfifo "$work/plan_fifo/plan.json"
+printf '{"model": "m.stl", "mold": {"lift_axis": "up"}}\n' >"$work/plan_type/plan.json"
+printf 'not a folder\n' >"$work/file.txt"
 
 # The subcommands this build has (a narrower MOLDCELL_MODULES leaves some out): cases of the
 # others are skipped.
 built=" $("$moldcell" --help | awk '/^Subcommands:/ { on = 1; next } on && NF { print $1 }' | tr '\n' ' ') "
 left_out() {
   case "$1" in
-    inspect | repair | plan | render | slice | print | sim | discover | workcell) [[ "$built" != *" $1 "* ]] ;;
+    inspect | repair | plan | sheet | render | slice | print | sim | discover | workcell)
+      [[ "$built" != *" $1 "* ]]
+      ;;
     *) return 1 ;;
   esac
 }
@@ -96,7 +103,7 @@ bad_inputs() {
   expect 2 "$work/fifo" "${before[@]}" "$work/fifo" "${after[@]}"
 }
 
-for c in inspect repair plan render slice print sim discover workcell "workcell run" "workcell status" \
+for c in inspect repair plan sheet render slice print sim discover workcell "workcell run" "workcell status" \
   "workcell cancel" "workcell sim"; do
   # shellcheck disable=SC2086
   help $c
@@ -148,6 +155,24 @@ expect 2 "$work/folder" render "$model" -o "$work/folder"
 expect 2 "$work/folder" slice "$model" -o "$work/folder"
 expect 2 "$work/fifo" plan "$model" -o "$work/fifo"
 expect 2 "$work/nope/x.txt" print "$gcode" --sim --transcript "$work/nope/x.txt"
+# The casting sheet: the plan folder missing, a file, without plan.json, plan.json a FIFO (never
+# opened) or of the wrong type; the output folder a file; the G-code folder and the material
+# overrides missing, a folder or a FIFO.
+expect 2 "$work/missing_plan" sheet "$work/missing_plan" -o "$work/sheet"
+expect 2 "$work/file.txt" sheet "$work/file.txt" -o "$work/sheet"
+expect 2 "$work/folder/plan.json" sheet "$work/folder" -o "$work/sheet"
+expect 2 "$work/plan_fifo/plan.json" sheet "$work/plan_fifo" -o "$work/sheet"
+expect 2 "mold.lift_axis must be three numbers" sheet "$work/plan_type" -o "$work/sheet"
+expect 2 "$work/file.txt" sheet "$work/plan_type" -o "$work/file.txt"
+expect 2 "$work/missing" sheet "$work/plan_type" --gcode "$work/missing" -o "$work/sheet"
+expect 2 "$work/fifo" sheet "$work/plan_type" --gcode "$work/fifo" -o "$work/sheet"
+bad_inputs sheet "$work/plan_type" -o "$work/sheet" --silicone --
+bad_inputs sheet "$work/plan_type" -o "$work/sheet" --resin --
+expect 2 "--width" sheet "$work/plan_type" -o "$work/sheet" --width 10
+[ -e "$work/sheet" ] && {
+  failures=$((failures + 1))
+  echo "FAIL: a refused moldcell sheet created its output folder"
+}
 # Usage errors.
 expect 2 "unknown command 'bogus'" bogus
 expect 2 "command is required"
@@ -161,6 +186,46 @@ expect 2 "tcp://localhost:notaport" print "$gcode" --port tcp://localhost:notapo
 expect 2 "tcp://localhost:0" print "$gcode" --port tcp://localhost:0
 expect 2 "--time-scale" sim --time-scale nan
 expect 2 "--wait" workcell cancel "$src/configs/workcell/two_sims.json" ring --wait nan
+
+# A real plan (the torus, coarse, with the shipped polyurethane: not a built-in resin, so only
+# plan.json can give its figures) and its sheet: success with nothing on stderr and no "data
+# sheet" warning; the materials in plan.json of the wrong type, an override of the wrong type and
+# one of another material are each one line, exit 2.
+if left_out plan || left_out sheet; then
+  skipped=$((skipped + 1))
+else
+  cases=$((cases + 1))
+  printf '%s\n' '{"analysis": {"target_edge_rel": 0.04}, "volume": {"lattice_edge_factor": 4},' \
+    '"directions": {"direction_samples": 48, "visibility_samples": 2000}, "compare_unweighted": false,' \
+    '"solids": {"voxel_mm": 1.0}}' >"$work/coarse.json"
+  if ! timeout 300 "$moldcell" plan "$model" --config "$work/coarse.json" -o "$work/plan" \
+    --resin "$src/configs/materials/polyurethane_resin.json" >"$work/plan.out" 2>"$work/plan.err" \
+    </dev/null; then
+    failures=$((failures + 1))
+    echo "FAIL: moldcell plan of the torus for the sheet cases:"
+    sed 's/^/    /' "$work/plan.err"
+  else
+    cases=$((cases + 1))
+    timeout 300 "$moldcell" sheet "$work/plan" -o "$work/sheet" >"$work/sheet.out" 2>"$work/sheet.err" \
+      </dev/null
+    rc=$?
+    if [ "$rc" -ne 0 ] || [ -s "$work/sheet.err" ] || grep -qF "data sheet" "$work/sheet.out" ||
+      ! grep -qF "casting_sheet.html (14 steps" "$work/sheet.out" ||
+      [ ! -s "$work/sheet/casting_sheet.html" ] || [ ! -s "$work/sheet/casting_sheet.json" ] ||
+      [ ! -s "$work/sheet/casting_sheet.md" ]; then
+      failures=$((failures + 1))
+      echo "FAIL: moldcell sheet $work/plan -o $work/sheet: exit $rc, stdout and stderr:"
+      sed 's/^/    /' "$work/sheet.out" "$work/sheet.err"
+    fi
+    mkdir "$work/plan_materials"
+    sed 's/"degas": true/"degas": "yes"/' "$work/plan/plan.json" >"$work/plan_materials/plan.json"
+    expect 2 "\"degas\" must be true or false" sheet "$work/plan_materials" -o "$work/sheet_x"
+    expect 2 "\"name\" must be a string" sheet "$work/plan" -o "$work/sheet_x" \
+      --silicone "$work/material_type.json"
+    expect 2 "but the plan was made for" sheet "$work/plan" -o "$work/sheet_x" \
+      --resin "$src/configs/materials/epoxy_resin.json"
+  fi
+fi
 
 echo "$cases cases, $failures failed, $skipped skipped (subcommands not in this build)"
 [ "$failures" -eq 0 ]
