@@ -78,6 +78,11 @@ Grid::Ptr thickened_surface(const std::vector<std::array<core::Vec3, 3>>& triang
 
 Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::math::Transform::Ptr& xform,
                  double lipschitz) {
+  return sample(f, box, xform, [lipschitz](const openvdb::Vec3d&) { return lipschitz; });
+}
+
+Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::math::Transform::Ptr& xform,
+                 const LipschitzBound& lipschitz) {
   using Leaf = Grid::TreeType::LeafNodeType;
   const double h = xform->voxelSize()[0];
   const float background = static_cast<float>(kHalfBand * h);
@@ -99,7 +104,8 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
     const Field& f;
     const openvdb::math::Transform& xform;
     const openvdb::CoordBBox& box;
-    double lipschitz, h;
+    const LipschitzBound& lipschitz;
+    double h;
     float background;
     Leaf* leaf;
     bool any_active = false, any_inside = false, any_outside = false;
@@ -117,10 +123,15 @@ Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::m
           }
     }
     void visit(const openvdb::Coord& o, int size) {
-      if (size > 1 && lipschitz > 0) {
-        const double half = 0.5 * (size - 1);
-        const double c = f(xform.indexToWorld(openvdb::Vec3d(o.x() + half, o.y() + half, o.z() + half)));
-        const double reach = lipschitz * h * half * std::sqrt(3.0) + background;
+      const double half = 0.5 * (size - 1);
+      const openvdb::Vec3d centre =
+          xform.indexToWorld(openvdb::Vec3d(o.x() + half, o.y() + half, o.z() + half));
+      const double bound = size > 1 ? lipschitz(centre) : 0;
+      if (bound > 0) {
+        const double c = f(centre);
+        // One voxel beyond the cube: a voxel next to a skipped one is on the same side of the
+        // surface, so every sign change lies between evaluated voxels.
+        const double reach = bound * h * (half * std::sqrt(3.0) + 1) + background;
         if (c > reach) {
           any_outside = true;
           return;
@@ -177,7 +188,32 @@ core::Mesh to_mesh(const Grid& grid, double adaptivity, double min_volume_mm3, s
   std::vector<openvdb::Vec3s> points;
   std::vector<openvdb::Vec3I> triangles;
   std::vector<openvdb::Vec4I> quads;
-  openvdb::tools::volumeToMesh(grid, points, triangles, quads, 0.0, adaptivity, true);
+  // volumeToMesh polygonises the sign changes next to active voxels: an inactive voxel of the
+  // other sign next to an active one (a steep field whose narrow band skips a voxel) is made
+  // active, or the mesh would have a hole there.
+  Grid::Ptr activated;
+  {
+    std::vector<openvdb::Coord> wake;
+    auto acc = grid.getConstAccessor();
+    for (auto it = grid.cbeginValueOn(); it; ++it) {
+      if (!it.isVoxelValue()) continue;
+      const auto c = it.getCoord();
+      const bool inside = *it < 0;
+      for (int a = 0; a < 3; ++a)
+        for (int s = -1; s <= 1; s += 2) {
+          openvdb::Coord n = c;
+          n[a] += s;
+          if (!acc.isValueOn(n) && (acc.getValue(n) < 0) != inside) wake.push_back(n);
+        }
+    }
+    if (!wake.empty()) {
+      activated = grid.deepCopy();
+      auto w = activated->getAccessor();
+      for (const auto& c : wake) w.setValueOn(c, w.getValue(c));
+    }
+  }
+  openvdb::tools::volumeToMesh(activated ? *activated : grid, points, triangles, quads, 0.0, adaptivity,
+                               true);
   core::Mesh mesh;
   mesh.vertices.reserve(points.size());
   // Coordinates on a grid of 2⁻¹³ mm, exact in a float32 STL up to 2 m: vertices closer than

@@ -32,9 +32,18 @@ Grid::Ptr mesh_level_set(const core::Mesh& mesh, const openvdb::math::Transform:
 Grid::Ptr thickened_surface(const std::vector<std::array<core::Vec3, 3>>& triangles, double radius_mm,
                             const openvdb::math::Transform::Ptr& xform);
 
-/// Samples a field into a level set over the index box `box`. `lipschitz` bounds |∇f|: blocks of
-/// 8³ voxels whose centre value is further from zero than the block can change are filled as
-/// tiles without evaluating their voxels. lipschitz ≤ 0 evaluates every voxel.
+/// A bound of |∇f| that holds within 8 voxels of the given world point (one block of voxels and
+/// one voxel beyond).
+using LipschitzBound = std::function<double(const openvdb::Vec3d&)>;
+
+/// Samples a field into a level set over the index box `box`. `lipschitz` bounds |∇f| near each
+/// point: a cube of voxels (a block of 8³ and its octants) whose centre value is further from zero
+/// than the field can change over the cube and one voxel beyond is filled without evaluating its
+/// voxels, so that every sign change lies between evaluated voxels. A bound ≤ 0 evaluates every
+/// voxel.
+Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::math::Transform::Ptr& xform,
+                 const LipschitzBound& lipschitz);
+/// The same with one bound everywhere.
 Grid::Ptr sample(const Field& f, const openvdb::CoordBBox& box, const openvdb::math::Transform::Ptr& xform,
                  double lipschitz);
 

@@ -1134,7 +1134,11 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
         const Mask grown = morph(reached, six_neighbourhood(), false);
         // Not the resin channels: their walls are left out of the measure, and the silicone's
         // faces round a channel's mouth on ∂H would look like cavity far from M.
-        resin_space = combine(interior, [&](std::size_t w) { return grown.words[w] & interior.words[w]; });
+        // The model itself is resin space wherever a slit's block or a piece's one-voxel
+        // dilation lies over it (a small model's slits block the flood within it).
+        resin_space = combine(interior, [&](std::size_t w) {
+          return (grown.words[w] | m[Model].words[w]) & interior.words[w];
+        });
       }
       std::vector<Vec3> cavity_samples;
       std::vector<int> sample_piece;
@@ -1158,7 +1162,10 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
           const Vec3 probe = frame.to_grid((a + b + c) / 3.0 + n * (1.5 * vg / len));
           const int pi = int(std::lround(probe.x)), pj = int(std::lround(probe.y)),
                     pk = int(std::lround(probe.z));
-          if (!resin_space.get_safe(pi, pj, pk)) continue;
+          // A channel's wall bounds the cavity too: without it, the model round an oblique
+          // channel mouth would find no cavity face near it. Its samples are not measured (they
+          // lie next to the channel, and no resin space is beyond them).
+          if (!resin_space.get_safe(pi, pj, pk) && !resin_plug.get_safe(pi, pj, pk)) continue;
           ++cavity_triangles;
           cavity_tree.add(a, b, c);
           for (int e = 0; e < 3; ++e)

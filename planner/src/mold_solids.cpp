@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <numbers>
+#include <numeric>
 #include <random>
 #include <unordered_map>
 
@@ -358,7 +359,9 @@ Dense side_field(const TetVolume& vol, const std::vector<std::uint8_t>& point_si
 // through the middle of the hull where the hull is and continued outwards from its silhouette.
 class SplitSurface {
  public:
-  SplitSurface(const core::Mesh& hull, const Frame& frame, double cell_mm, double margin_mm) : f_(frame) {
+  /// `reach_mm`: how far lipschitz_near() must hold around a point.
+  SplitSurface(const core::Mesh& hull, const Frame& frame, double cell_mm, double margin_mm, double reach_mm)
+      : f_(frame) {
     double lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
     for (const auto& p : hull.vertices) {
       const Vec3d q = vdb::to_vdb(p);
@@ -404,19 +407,21 @@ class SplitSurface {
           bottom[c] = std::min(bottom[c], static_cast<float>(t_at));
         }
     }
-    // Inside the footprint the middle of the hull; outside, the value of the nearest footprint
-    // cell (a two-pass chamfer propagation of the nearest source).
+    // Inside the footprint the middle of the hull; outside, the mean of the lowest and the
+    // highest surface of slope 2 over the footprint's heights: a continuation no steeper than
+    // about 63°, whose slope lipschitz_near() knows. (The nearest footprint cell's height would
+    // rise as a cliff where two footprint cells of different heights are equally near.)
     height_.assign(n, 0.0f);
-    std::vector<int> source(n, -1);
+    footprint_.resize(n);
+    for (std::size_t c = 0; c < n; ++c) {
+      footprint_[c] = top[c] >= bottom[c];
+      if (footprint_[c]) height_[c] = 0.5f * (top[c] + bottom[c]);
+    }
+    constexpr double continuation_slope = 2;
+    std::vector<double> upper(n, std::numeric_limits<double>::infinity()),
+        lower(n, -std::numeric_limits<double>::infinity());
     for (std::size_t c = 0; c < n; ++c)
-      if (top[c] >= bottom[c]) {
-        height_[c] = 0.5f * (top[c] + bottom[c]);
-        source[c] = static_cast<int>(c);
-      }
-    auto dist2 = [&](std::size_t c, int s) {
-      const double di = static_cast<double>(c % nu_) - s % nu_, dj = static_cast<double>(c / nu_) - s / nu_;
-      return di * di + dj * dj;
-    };
+      if (footprint_[c]) upper[c] = lower[c] = height_[c];
     for (int pass = 0; pass < 2; ++pass)
       for (int step = 0; step < 2; ++step) {
         const int dir = step == 0 ? 1 : -1;
@@ -425,20 +430,53 @@ class SplitSurface {
           for (int ii = 0; ii < nu_; ++ii) {
             const int i = dir > 0 ? ii : nu_ - 1 - ii;
             const std::size_t c = static_cast<std::size_t>(j) * nu_ + i;
+            if (footprint_[c]) continue;
             for (const auto& [di, dj] : {std::pair{-dir, 0}, {0, -dir}, {-dir, -dir}, {dir, -dir}}) {
               const int x = i + di, y = j + dj;
               if (x < 0 || y < 0 || x >= nu_ || y >= nv_) continue;
-              const int s = source[static_cast<std::size_t>(y) * nu_ + x];
-              if (s < 0) continue;
-              if (source[c] < 0 || dist2(c, s) < dist2(c, source[c])) source[c] = s;
+              const std::size_t d = static_cast<std::size_t>(y) * nu_ + x;
+              const double rise = continuation_slope * h_ * std::hypot(di, dj);
+              upper[c] = std::min(upper[c], upper[d] + rise);
+              lower[c] = std::max(lower[c], lower[d] - rise);
             }
           }
         }
       }
     for (std::size_t c = 0; c < n; ++c)
-      if (!(top[c] >= bottom[c]) && source[c] >= 0) height_[c] = height_[static_cast<std::size_t>(source[c])];
-    footprint_.resize(n);
-    for (std::size_t c = 0; c < n; ++c) footprint_[c] = top[c] >= bottom[c];
+      if (!footprint_[c] && std::isfinite(upper[c]) && std::isfinite(lower[c]))
+        height_[c] = static_cast<float>(0.5 * (upper[c] + lower[c]));
+    // The steepest slope within `reach_mm` of each cell (from its eight neighbours, then a square
+    // window), for lipschitz_near().
+    std::vector<float> steep(n, 1.0f);
+    for (int j = 0; j < nv_; ++j)
+      for (int i = 0; i < nu_; ++i) {
+        const std::size_t c = static_cast<std::size_t>(j) * nu_ + i;
+        for (int dj = -1; dj <= 1; ++dj)
+          for (int di = -1; di <= 1; ++di) {
+            const int x = i + di, y = j + dj;
+            if ((di == 0 && dj == 0) || x < 0 || y < 0 || x >= nu_ || y >= nv_) continue;
+            const double g = std::abs(double(height_[static_cast<std::size_t>(y) * nu_ + x]) - height_[c]) /
+                             (h_ * std::hypot(di, dj));
+            steep[c] = std::max(steep[c], static_cast<float>(g));
+          }
+      }
+    const int r = static_cast<int>(std::ceil(reach_mm / h_)) + 1;
+    steep_.assign(n, 1.0f);
+    for (int j = 0; j < nv_; ++j)
+      for (int i = 0; i < nu_; ++i) {
+        float m = 1.0f;
+        for (int x = std::max(0, i - r); x <= std::min(nu_ - 1, i + r); ++x)
+          m = std::max(m, steep[static_cast<std::size_t>(j) * nu_ + x]);
+        steep_[static_cast<std::size_t>(j) * nu_ + i] = m;
+      }
+    std::vector<float> rows = steep_;
+    for (int j = 0; j < nv_; ++j)
+      for (int i = 0; i < nu_; ++i) {
+        float m = 1.0f;
+        for (int y = std::max(0, j - r); y <= std::min(nv_ - 1, j + r); ++y)
+          m = std::max(m, rows[static_cast<std::size_t>(y) * nu_ + i]);
+        steep_[static_cast<std::size_t>(j) * nu_ + i] = m;
+      }
   }
 
   double height(double u, double v) const {
@@ -460,6 +498,16 @@ class SplitSurface {
     const double gu = (height(u + e, v) - height(u - e, v)) / (2 * e),
                  gv = (height(u, v + e) - height(u, v - e)) / (2 * e);
     return (p.dot(f_.c) - t) / std::sqrt(1 + gu * gu + gv * gv);
+  }
+  /// A Lipschitz bound of the height over the split, p·c − height(u, v), within `reach_mm` of p
+  /// (its slope is at most √2 × the steepest cell slope along the grid's diagonals). operator()
+  /// divides that height by a local gradient of at least 1, so it is never further from zero, and
+  /// vdb::sample may skip the cubes this bound keeps the split out of.
+  double lipschitz_near(const Vec3d& p) const {
+    const double x = std::clamp((p.dot(f_.a) - u0_) / h_, 0.0, nu_ - 1.0),
+                 y = std::clamp((p.dot(f_.b) - v0_) / h_, 0.0, nv_ - 1.0);
+    const double s = steep_[static_cast<std::size_t>(std::lround(y)) * nu_ + std::lround(x)];
+    return std::sqrt(1 + 2 * s * s);
   }
   /// Cells on the footprint's boundary: (u, v) and the outward direction in the plane.
   std::vector<std::pair<core::Vec2, core::Vec2>> rim() const {
@@ -491,7 +539,7 @@ class SplitSurface {
   Frame f_;
   double h_ = 1, u0_ = 0, v0_ = 0;
   int nu_ = 0, nv_ = 0;
-  std::vector<float> height_;
+  std::vector<float> height_, steep_;
   std::vector<char> footprint_;
 };
 
@@ -773,18 +821,146 @@ void place_part(MoldPart& part, const core::Vec3& down, const core::PrinterProfi
 
 // Runs of consecutive samples of a segment inside a field (< 0); a run touching an end of the
 // segment does not make a tunnel.
-int tunnels(const std::function<double(const Vec3d&)>& inside, const Vec3d& a, const Vec3d& b, double step) {
-  const double len = (b - a).length();
-  const int n = std::max(2, static_cast<int>(len / step));
-  int runs = 0;
-  bool in = false, first_in = false;
-  for (int i = 0; i <= n; ++i) {
-    const bool now = inside(a + (b - a) * (static_cast<double>(i) / n)) < 0;
-    if (i == 0) first_in = now;
-    if (now && !in) ++runs;
-    in = now;
+// The genus of a closed mesh, summed over its shells: shells − χ/2.
+int total_genus(const core::Mesh& m) {
+  std::vector<std::uint32_t> parent(m.vertices.size());
+  std::iota(parent.begin(), parent.end(), 0u);
+  auto find = [&](std::uint32_t a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]];
+    return a;
+  };
+  std::vector<std::uint64_t> edges;
+  edges.reserve(3 * m.triangles.size());
+  for (const auto& t : m.triangles)
+    for (int e = 0; e < 3; ++e) {
+      const std::uint32_t a = t[e], b = t[(e + 1) % 3];
+      edges.push_back(std::uint64_t(std::min(a, b)) << 32 | std::max(a, b));
+      const auto ra = find(a), rb = find(b);
+      if (ra != rb) parent[std::max(ra, rb)] = std::min(ra, rb);
+    }
+  std::sort(edges.begin(), edges.end());
+  const auto e = std::unique(edges.begin(), edges.end()) - edges.begin();
+  std::int64_t shells = 0;
+  for (std::uint32_t v = 0; v < parent.size(); ++v) shells += find(v) == v;
+  const std::int64_t chi = std::int64_t(m.vertices.size()) - e + std::int64_t(m.triangles.size());
+  return static_cast<int>(shells - chi / 2);
+}
+
+// How many tunnels the resin channels bore through a silicone piece, per channel: the genus
+// they add to it. The piece (before the channels) is a ball, so by Alexander duality each
+// connected part of (channels ∩ piece) adds its openings onto the piece's outside less one: a
+// channel through the piece opens at both ends (one tunnel), a groove along the parting surface
+// opens along its whole length (none), two channels that meet inside the piece open four times
+// (three). Counted on the piece's voxels, in a box round each cluster of channels whose boxes
+// overlap; a part's count goes to the channel holding most of its voxels.
+std::vector<int> channel_tunnels(const Grid& piece, const std::vector<Channel>& channels) {
+  std::vector<int> count(channels.size(), 0);
+  const auto& xform = piece.transform();
+  struct Cluster {
+    openvdb::CoordBBox box;
+    std::vector<std::size_t> members;
+  };
+  std::vector<Cluster> clusters;
+  for (std::size_t c = 0; c < channels.size(); ++c) {
+    if (channels[c].container >= 0) continue;
+    const double r = 0.5 * std::max(channels[c].diameter_mm, channels[c].funnel_diameter_mm);
+    Cluster cl{vdb::index_box(core::BBox{channels[c].start, channels[c].start}, xform, 0), {c}};
+    cl.box.expand(vdb::index_box(core::BBox{channels[c].end, channels[c].end}, xform, 0));
+    cl.box.expand(static_cast<int>(std::ceil(r / piece.voxelSize().x())) + 3);
+    for (bool merged = true; merged;) {
+      merged = false;
+      for (std::size_t o = 0; o < clusters.size(); ++o)
+        if (clusters[o].box.hasOverlap(cl.box)) {
+          cl.box.expand(clusters[o].box);
+          cl.members.insert(cl.members.end(), clusters[o].members.begin(), clusters[o].members.end());
+          clusters.erase(clusters.begin() + static_cast<std::ptrdiff_t>(o));
+          merged = true;
+          break;
+        }
+    }
+    clusters.push_back(std::move(cl));
   }
-  return runs - (first_in ? 1 : 0) - (in ? 1 : 0);
+  for (const auto& cl : clusters) {
+    const openvdb::Coord lo = cl.box.min(), dim = cl.box.dim();
+    const int nx = dim.x(), ny = dim.y(), nz = dim.z();
+    const std::size_t n = static_cast<std::size_t>(nx) * ny * nz;
+    auto at = [&](int i, int j, int k) { return (static_cast<std::size_t>(k) * ny + j) * nx + i; };
+    // -1: outside the piece; -2: piece, no channel; ≥ 0: channel in the piece (which channel).
+    std::vector<int> cell(n, -1);
+    tbb::parallel_for(0, nz, [&](int k) {
+      auto acc = piece.getConstAccessor();
+      for (int j = 0; j < ny; ++j)
+        for (int i = 0; i < nx; ++i) {
+          const openvdb::Coord ijk = lo.offsetBy(i, j, k);
+          if (!(acc.getValue(ijk) < 0)) continue;
+          int& c = cell[at(i, j, k)];
+          c = -2;
+          const Vec3d x = xform.indexToWorld(ijk);
+          for (std::size_t m : cl.members)
+            if (channel_sdf(channels[m], x) < 0) {
+              c = static_cast<int>(m);
+              break;
+            }
+        }
+    });
+    std::vector<int> part(n, -1), opening(n, -1);
+    std::vector<std::size_t> stack, rim;
+    int parts = 0;
+    // Calls f(neighbour, whether it shares a face) for each of the 26 neighbours of v in the box.
+    auto around = [&](std::size_t v, const auto& f) {
+      const int i = static_cast<int>(v % nx), j = static_cast<int>((v / nx) % ny),
+                k = static_cast<int>(v / (static_cast<std::size_t>(nx) * ny));
+      for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int x = i + dx, y = j + dy, z = k + dz;
+            if ((dx | dy | dz) == 0 || x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
+            f(at(x, y, z), std::abs(dx) + std::abs(dy) + std::abs(dz) == 1);
+          }
+    };
+    for (std::size_t seed = 0; seed < n; ++seed) {
+      if (cell[seed] < 0 || part[seed] >= 0) continue;
+      // One part of channels ∩ piece (6-connected), its voxels per channel, and the voxels
+      // outside the piece round it (among its 26 neighbours: the meshed piece does not close over
+      // a channel through a gap between voxels that touch only at an edge or a corner).
+      const int id = parts++;
+      std::vector<std::size_t> per_channel(channels.size(), 0);
+      rim.clear();
+      stack.assign(1, seed);
+      part[seed] = id;
+      while (!stack.empty()) {
+        const std::size_t v = stack.back();
+        stack.pop_back();
+        ++per_channel[static_cast<std::size_t>(cell[v])];
+        around(v, [&](std::size_t w, bool face) {
+          if (cell[w] == -1) {
+            if (opening[w] != id) opening[w] = id, rim.push_back(w);
+          } else if (cell[w] >= 0 && part[w] < 0 && face) {
+            part[w] = id;
+            stack.push_back(w);
+          }
+        });
+      }
+      // Openings: the 26-connected groups of those outside voxels.
+      int openings = 0;
+      for (std::size_t r0 : rim) {
+        if (opening[r0] != id) continue;
+        ++openings;
+        stack.assign(1, r0);
+        opening[r0] = -3 - id;
+        while (!stack.empty()) {
+          const std::size_t v = stack.back();
+          stack.pop_back();
+          around(v, [&](std::size_t w, bool) {
+            if (opening[w] == id) opening[w] = -3 - id, stack.push_back(w);
+          });
+        }
+      }
+      const auto owner = std::max_element(per_channel.begin(), per_channel.end()) - per_channel.begin();
+      count[static_cast<std::size_t>(owner)] += std::max(0, openings - 1);
+    }
+  }
+  return count;
 }
 
 }  // namespace
@@ -844,7 +1020,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
 
     // The shell split and the relabelled hull points.
     const SplitSurface split(hull, lift_frame, std::max(voxel, hull_box.diagonal() / 1500),
-                             2 * wall + params.key_diameter_mm);
+                             2 * wall + params.key_diameter_mm, 9 * voxel);
     // ∂H's area where the silicone's side (the escape side of its points) is not the shell half
     // that holds it: covered by metamold lips (below).
     double relabelled = 0, hull_area = 0;
@@ -1253,8 +1429,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
     // ∂H's distance further out than the CSG band (keys, lips, plugs below); the lip is two
-    // nozzle widths thick, at least 1 mm.
-    const double lip = std::max(2 * printer.nozzle_diameter_mm, 1.0);
+    // nozzle widths thick, at least 1 mm and two voxels and a half (at 1 mm voxels a lip of one
+    // voxel broke up, and the container leaked through it).
+    const double lip = std::max({2 * printer.nozzle_diameter_mm, 1.0, 2.5 * voxel});
     auto wide_hull =
         vdb::mesh_level_set(hull, xform, static_cast<float>(std::max(lip, 2.0) / voxel + vdb::kHalfBand + 1));
     const vdb::Probe wide_probe(*wide_hull);
@@ -1361,14 +1538,17 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     timer.lap("prism");
     auto shell_all = subtract(*subtract(*prism_ls, *hull_ls), *resin_grid);
     timer.lap("shell csg");
+    // The halves' fields change as fast as the split's height: the sampling may skip a cube of
+    // voxels only where that bound keeps the split out of it.
+    const auto split_lipschitz = [&](const Vec3d& x) { return std::max(2.0, split.lipschitz_near(x)); };
     auto half0 = vdb::sample(
         [&](const Vec3d& x) {
           return static_cast<float>(std::max(-split(x), -key_sdf(x, params.key_clearance_mm)));
         },
-        prism_index, xform, 2.0);
+        prism_index, xform, split_lipschitz);
     auto half1 =
         vdb::sample([&](const Vec3d& x) { return static_cast<float>(std::min(split(x), key_sdf(x, 0.0))); },
-                    prism_index, xform, 2.0);
+                    prism_index, xform, split_lipschitz);
     timer.lap("shell fields");
 
     // The parts.
@@ -1399,7 +1579,8 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
             return static_cast<float>(
                 std::max({d - lip, -d, sign * split(x) - seal, -sign * side_of(x) - joint}));
           },
-          vdb::index_box(hull_box, *xform, static_cast<int>(lip / voxel) + 4), xform, 2.5);
+          vdb::index_box(hull_box, *xform, static_cast<int>(lip / voxel) + 4), xform,
+          [&](const Vec3d& x) { return std::max(2.5, split.lipschitz_near(x)); });
       metamold_grid[k] = unite(*subtract(*subtract(*hull_ls, *silicone_grid[k]), *sil_channels), *cap);
       // The pins that make the resin channels go on 2 mm into the shell's holes for them, which
       // they plug while the silicone is poured (the metamold and the cured piece come out of
@@ -1447,20 +1628,22 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     timer.lap("meshing");
 
     // Tunnels of the resin channels through the pieces (each adds one to a piece's genus).
-    const vdb::Probe piece_solid[2] = {vdb::Probe(*piece[0]), vdb::Probe(*piece[1])};
-    for (auto& ch : out.channels) {
-      if (ch.container >= 0) continue;
-      // A stretch counts where the whole cross-section is in the piece: the axis at least a
-      // radius and two voxels from the other piece (a channel along the parting surface is a
-      // groove in each piece, not a tunnel).
-      const double clear = 0.5 * ch.diameter_mm + 2 * voxel;
-      for (int k = 0; k < 2; ++k)
-        ch.through[k] = tunnels(
-            [&](const Vec3d& x) {
-              const double g = k == 0 ? side_of(x) : -side_of(x);
-              return piece_solid[k](x) < 0 && g > clear ? -1.0 : 1.0;
-            },
-            vdb::to_vdb(ch.start), vdb::to_vdb(ch.end), 0.5 * voxel);
+    // The piece meshed without them is a ball (the handle cuts above), so the tunnels add
+    // exactly the genus the cast piece has beyond it: that sum is kept, and the channels' share of
+    // it comes from counting their openings on the voxels (which can differ from the meshes by one
+    // where a channel grazes a piece through a gap between voxels touching at an edge).
+    for (int k = 0; k < 2; ++k) {
+      auto bored = channel_tunnels(*piece[k], out.channels);
+      const int added = std::max(
+          0, total_genus(out.silicone[k].mesh) - total_genus(mesh_part(*piece[k], params, voxel, nullptr)));
+      int counted = std::accumulate(bored.begin(), bored.end(), 0);
+      for (std::size_t c = 0; counted != added && c < bored.size(); ++c) {
+        if (out.channels[c].container >= 0) continue;
+        const int step = counted < added ? added - counted : -std::min(bored[c], counted - added);
+        bored[c] += step;
+        counted += step;
+      }
+      for (std::size_t c = 0; c < out.channels.size(); ++c) out.channels[c].through[k] = bored[c];
     }
 
     // Print placement: shells on the prism cap they hold most of; metamolds on the best of six

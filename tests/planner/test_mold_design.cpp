@@ -69,8 +69,7 @@ std::string failures(const MoldDesign& d) {
   return all;
 }
 
-// Every check of issue 9 item 4 (the linked tori, the scans and the scaled knots are [!mayfail]
-// until it holds on them).
+// Every check of issue 9 item 4 (the 10 mm and 400 mm knots are [!mayfail] until it holds there).
 void check_all(const Planned& p) {
   INFO("failures: " << failures(p.design));
   CHECK(p.design.checks.pass);
@@ -223,41 +222,73 @@ TEST_CASE("the trefoil knot's mold passes every check", "[planner][mold][slow]")
 
 // Valid parts, containers, no leak, the declared genus, and shells that lift off (keys where the
 // split slants across them once locked the two halves together).
-TEST_CASE("the linked tori's mold has valid parts and shells that lift off", "[planner][mold][slow]") {
+TEST_CASE("the linked tori's mold passes every check", "[planner][mold][slow]") {
   const auto model = testing::load_model("procedural/linked_tori_hopf.stl");
-  check_design(plan_both(model, "hopf", mold_params()), model);
+  const auto p = plan_both(model, "hopf", mold_params());
+  check_design(p, model);
+  check_all(p);
 }
 
-TEST_CASE("the linked tori's mold passes every check", "[planner][mold][slow][!mayfail]") {
-  const auto model = testing::load_model("procedural/linked_tori_hopf.stl");
-  check_all(plan_both(model, "hopf", mold_params()));
+namespace {
+
+void check_scan(const char* name, double voxel_mm) {
+  const auto model = testing::load_model(name);
+  auto params = mold_params();
+  params.solids.voxel_mm = voxel_mm;
+  const auto p = plan_both(model, name, params);
+  check_design(p, model);
+  check_all(p);
 }
 
-TEST_CASE("the molds of real scans pass every check", "[planner][mold][slow][!mayfail]") {
-  for (const char* name :
-       {"real/stl/bunny.stl", "real/stl/kitten.stl", "real/stl/hand.stl", "real/stl/armadillo.stl"}) {
-    INFO(name);
-    const auto model = testing::load_model(name);
-    const auto p = plan_both(model, name, mold_params());
-    check_design(p, model);
-    check_all(p);
-  }
+}  // namespace
+
+TEST_CASE("the bunny's mold passes every check", "[planner][mold][slow]") {
+  check_scan("real/stl/bunny.stl", 0.5);
 }
 
-TEST_CASE("a 10 mm and a 400 mm knot plan at the default volume settings",
-          "[planner][mold][slow][!mayfail]") {
+TEST_CASE("the hand's mold passes every check", "[planner][mold][slow]") {
+  check_scan("real/stl/hand.stl", 0.5);
+}
+
+TEST_CASE("the armadillo's mold passes every check", "[planner][mold][slow]") {
+  check_scan("real/stl/armadillo.stl", 0.5);
+}
+
+// The kitten has crevices narrower than 0.5 mm (0.72 mm deep at 0.5 mm voxels, where no silicone
+// reaches): at the default 0.25 mm its cavity is within a voxel of the model.
+TEST_CASE("the kitten's mold passes every check at the default voxel size", "[planner][mold][slow]") {
+  check_scan("real/stl/kitten.stl", 0.25);
+}
+
+namespace {
+
+// The knot scaled so that its longest side is `size` mm, planned at the default volume settings
+// with voxels fit for the size: 0.1 mm for jewellery, 1 mm for a large cast (fins at least three
+// voxels thick).
+void check_scaled_knot(double size_mm) {
   const auto knot = testing::load_model("procedural/trefoil_knot_tube.stl");
-  for (double size : {10.0, 400.0}) {
-    INFO(size << " mm");
-    auto params = mold_params();
-    params.analysis = AnalysisSurfaceParams{};
-    params.volume = MoldVolumeParams{};
-    // 0.1 mm voxels for jewellery, 1 mm for a large cast (fins at least three voxels).
-    params.solids.voxel_mm = size < 50 ? 0.1 : 1.0;
-    params.solids.fin_mm = std::max(params.solids.fin_mm, 3 * params.solids.voxel_mm);
-    const auto model = scaled(knot, size);
-    const auto p = plan_both(model, "knot", params);
-    check_design(p, model);
-    check_all(p);
-  }
+  auto params = mold_params();
+  params.analysis = AnalysisSurfaceParams{};
+  params.volume = MoldVolumeParams{};
+  params.solids.voxel_mm = size_mm < 50 ? 0.1 : 1.0;
+  params.solids.fin_mm = std::max(params.solids.fin_mm, 3 * params.solids.voxel_mm);
+  const auto model = scaled(knot, size_mm);
+  const auto p = plan_both(model, "knot", params);
+  check_design(p, model);
+  check_all(p);
+}
+
+}  // namespace
+
+// At 1 mm voxels container 1 still leaks (540 mm³ reached from outside): [!mayfail] until it holds.
+TEST_CASE("a 400 mm knot's mold passes every check at the default volume settings",
+          "[planner][mold][slow][!mayfail]") {
+  check_scaled_knot(400);
+}
+
+// A vent that does not reach the outside, 1.1 mm³ of thin shell wall and a genus one short of
+// the channels' count: [!mayfail] until it holds.
+TEST_CASE("a 10 mm knot's mold passes every check at the default volume settings",
+          "[planner][mold][slow][!mayfail]") {
+  check_scaled_knot(10);
 }
