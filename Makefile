@@ -6,6 +6,7 @@ JOBS       ?= $(shell nproc)
 FUZZ_SECONDS ?= 60
 MOLDCELL   := $(BUILD)/app/moldcell
 DEMO_OUT   ?= out/demo
+DEMO_FORCE ?=
 
 .PHONY: deps configure build demo test test-release test-sanitize test-fuzz clean
 
@@ -18,21 +19,13 @@ configure: deps
 build: configure
 	cmake --build $(BUILD) -j$(JOBS)
 
-# The main job on the bundled examples: inspect a damaged download, repair it, inspect the
-# result, plan its mold (cut layout, printable parts, pour plan); slice a metamold-like part into G-code; then print
-# our example G-code on a simulated two-printer workcell (a fresh journal).
+# The main job on the bundled example: `moldcell run` inspects the damaged trefoil (a hole, flipped
+# faces, a duplicate face), repairs it, plans its mold, slices the four printed parts, writes the
+# casting sheet and prints the parts on two simulated printers. A second `make demo` reuses every
+# finished stage; `make demo DEMO_FORCE=--force` recomputes them.
 demo: build
-	mkdir -p $(DEMO_OUT)
-	$(MOLDCELL) inspect examples/models/trefoil_damaged.stl
-	$(MOLDCELL) repair examples/models/trefoil_damaged.stl $(DEMO_OUT)/trefoil_repaired.stl
-	$(MOLDCELL) inspect $(DEMO_OUT)/trefoil_repaired.stl
-	$(MOLDCELL) plan $(DEMO_OUT)/trefoil_repaired.stl -o $(DEMO_OUT)/plan
-	$(MOLDCELL) slice examples/models/metamold_fins.stl --printer configs/printers/prusa_mk3s.json \
-	  --material configs/materials/pla.json -o $(DEMO_OUT)/metamold_fins.gcode
-	rm -rf out/workcell
-	$(MOLDCELL) workcell run configs/workcell/two_sims.json
-	$(MOLDCELL) workcell status configs/workcell/two_sims.json
-	@echo "demo outputs: $(DEMO_OUT)/trefoil_repaired.stl, the mold in $(DEMO_OUT)/plan/ (plan.json, cut_layout.ply, volume.vtu, shell_1/2.stl, metamold_1/2.stl, silicone_1/2.stl, assembly.ply), $(DEMO_OUT)/metamold_fins.gcode, workcell journal in out/workcell/"
+	$(MOLDCELL) run examples/models/trefoil_damaged.stl --repair -o $(DEMO_OUT) $(DEMO_FORCE)
+	@echo "demo outputs in $(DEMO_OUT)/: open $(DEMO_OUT)/index.html (casting sheet: $(DEMO_OUT)/sheet/casting_sheet.html)"
 
 test: test-release test-sanitize test-fuzz
 

@@ -9,14 +9,12 @@
 
 #include <moldcell/core/atomic_file.hpp>
 #include <moldcell/core/config.hpp>
-#include <moldcell/core/mesh_io.hpp>
 #include <moldcell/core/profiles.hpp>
-#include <moldcell/core/repair.hpp>
 #include <moldcell/planner/mold_design.hpp>
 #include <moldcell/planner/plan.hpp>
-#include <moldcell/planner/plan_output.hpp>
 
 #include "common.hpp"
+#include "run_plan.hpp"
 
 namespace moldcell::app {
 namespace {
@@ -29,32 +27,6 @@ struct PlanOptions {
   std::string printer, silicone, resin;
   bool repair = false;
 };
-
-// A casting material profile of the given kind, or the built-in default.
-core::Result<core::CastingMaterialProfile> casting_material(const std::string& path, const char* kind,
-                                                            core::CastingMaterialProfile fallback) {
-  if (path.empty()) return fallback;
-  if (auto c = core::check_input_file(path); !c) return tl::unexpected(c.error());
-  auto m = core::load_material_profile(path);
-  if (!m) return tl::unexpected(m.error());
-  const auto* cast = std::get_if<core::CastingMaterialProfile>(&*m);
-  if (!cast || cast->kind != kind)
-    return core::fail(core::ErrorCode::Config, fmt::format("{}: is not a {} profile", path, kind));
-  return *cast;
-}
-
-core::CastingMaterialProfile default_resin() {
-  core::CastingMaterialProfile r;
-  r.name = "Generic casting resin (1A:1B by weight)";
-  r.kind = "resin";
-  r.density_g_cm3 = 1.1;
-  r.mix_ratio_a_per_b = 1;
-  r.pot_life_min = 10;
-  r.cure_time_min = 60;
-  r.viscosity_mpas = 200;
-  r.degas = true;
-  return r;
-}
 
 int run_plan(const PlanOptions& opt) {
   planner::PlanParams params;
@@ -71,9 +43,9 @@ int run_plan(const PlanOptions& opt) {
     if (!p) return report(p.error());
     printer = *p;
   }
-  auto silicone = casting_material(opt.silicone, "silicone", core::CastingMaterialProfile{});
+  auto silicone = casting_material(opt.silicone, "silicone", core::default_silicone());
   if (!silicone) return report(silicone.error());
-  auto resin = casting_material(opt.resin, "resin", default_resin());
+  auto resin = casting_material(opt.resin, "resin", core::default_resin());
   if (!resin) return report(resin.error());
   // The output folder is checked before any planning: it may exist (as a folder) or be created
   // in a writable folder.
@@ -84,66 +56,21 @@ int run_plan(const PlanOptions& opt) {
     for (const char* name : {"plan.json", "cut_layout.ply", "volume.vtu"})
       if (auto c = core::check_output_path(dir / name); !c) return report(c.error());
   if (auto c = core::check_input_file(opt.input); !c) return report(c.error());
-  {
-    std::error_code ec;
-    std::filesystem::create_directories(dir, ec);
-    if (ec)
-      return report({core::ErrorCode::InvalidArgument,
-                     fmt::format("{}: cannot create the folder: {}", dir.string(), ec.message())});
-  }
-  auto read = core::read_mesh(opt.input);
-  if (!read) return report(read.error());
-  core::Mesh model = std::move(read->mesh);
+  PlanRequest request;
+  request.model = opt.input;
+  request.dir = dir;
+  request.params = params;
+  request.printer = printer;
+  request.silicone = *silicone;
+  request.resin = *resin;
+  request.repair = opt.repair;
+  request.mold = opt.stage == "mold";
   TerminalProgress progress;
-  if (opt.repair) {
-    auto repaired = core::repair(model, {}, &progress);
-    if (!repaired) return report(repaired.error());
-    for (const auto& a : repaired->actions) std::cerr << "repair: " << a << '\n';
-    model = std::move(repaired->mesh);
-  }
-  auto layout = planner::plan(model, opt.input, params, progress);
-  if (!layout) {
-    progress.finish();
-    return report(layout.error());
-  }
-  std::optional<planner::MoldDesign> design;
-  if (opt.stage == "mold") {
-    auto d = planner::plan_mold(model, *layout, params, *silicone, *resin, printer, progress);
-    if (!d) {
-      progress.finish();
-      return report(d.error());
-    }
-    design = std::move(*d);
-  }
+  auto planned = plan_into_folder(request, progress);
   progress.finish();
-
-  auto json = planner::plan_report(*layout, params);
-  json["model"] = opt.input;
-  json["repaired"] = opt.repair;
-  json["stage"] = opt.stage;
-  if (design) {
-    json["mold"] = planner::mold_report(*design);
-    json["printer"] = printer.name;
-  }
-  // The plan.json goes last: it is the index of a complete output folder. A previous run's is
-  // removed first, so that a write failing part way never leaves an index beside files it does
-  // not describe (each file itself is complete or absent: every write is atomic).
-  {
-    std::error_code ec;
-    std::filesystem::remove(dir / "plan.json", ec);
-    if (ec)
-      return report({core::ErrorCode::Io,
-                     fmt::format("{}: cannot replace it: {}", (dir / "plan.json").string(), ec.message())});
-  }
-  if (auto w = planner::write_cut_layout_ply(dir / "cut_layout.ply", layout->membranes); !w)
-    return report(w.error());
-  if (auto w =
-          planner::write_volume_vtu(dir / "volume.vtu", layout->volume.volume, layout->labels, &layout->cuts);
-      !w)
-    return report(w.error());
-  if (design)
-    if (auto w = planner::write_mold_files(dir, *design); !w) return report(w.error());
-  if (auto w = core::write_json_file(json, dir / "plan.json"); !w) return report(w.error());
+  if (!planned) return report(planned.error());
+  const planner::CutLayout* layout = &planned->layout;
+  const std::optional<planner::MoldDesign>& design = planned->design;
 
   const auto& q = layout->quality;
   const auto& d = layout->directions;
@@ -247,9 +174,10 @@ void add_plan_command(CLI::App& root, Runner& chosen) {
       "Printer profile JSON for the build volume (configs/printers/); default: a generic 200 mm printer");
   cmd->add_option(
       "--silicone", opt->silicone,
-      "Silicone profile JSON (configs/materials/); default: platinum silicone 25A, 1A:1B, 1.08 g/cm³");
-  cmd->add_option("--resin", opt->resin,
-                  "Resin profile JSON (configs/materials/); default: a generic 1A:1B resin, 1.10 g/cm³");
+      "Silicone profile JSON (configs/materials/); default: silicone_platinum_25a.json (1A:1B, 1.08 g/cm³)");
+  cmd->add_option(
+      "--resin", opt->resin,
+      "Resin profile JSON (configs/materials/); default: epoxy_resin.json (100A:45B, 1.12 g/cm³)");
   cmd->callback([&chosen, opt] { chosen = [opt] { return run_plan(*opt); }; });
 }
 

@@ -1,18 +1,17 @@
 // moldcell slice PART... -o OUT.gcode: slice closed parts into one Marlin G-code program.
 
 #include <iostream>
-#include <variant>
 
 #include <fmt/format.h>
 
 #include <moldcell/core/atomic_file.hpp>
-#include <moldcell/core/mesh_io.hpp>
 #include <moldcell/core/profiles.hpp>
 #include <moldcell/fabrication/gcode_estimate.hpp>
 #include <moldcell/fabrication/prusaslicer.hpp>
 #include <moldcell/fabrication/slicer.hpp>
 
 #include "common.hpp"
+#include "run_slice.hpp"
 
 namespace moldcell::app {
 namespace {
@@ -27,11 +26,6 @@ struct SliceOptions {
   bool json = false;
 };
 
-std::string stem(const std::string& path) {
-  const auto slash = path.find_last_of('/');
-  return slash == std::string::npos ? path : path.substr(slash + 1);
-}
-
 std::string duration(double s) {
   const long t = std::lround(s);
   return t >= 3600 ? fmt::format("{}h {:02}m", t / 3600, (t / 60) % 60)
@@ -43,33 +37,15 @@ int run_slice(const SliceOptions& opt) {
   if (auto c = core::check_output_path(opt.output); !c) return report(c.error());
   for (const auto& p : opt.parts)
     if (auto c = core::check_input_file(p); !c) return report(c.error());
-  core::PrinterProfile printer;
-  if (!opt.printer.empty()) {
-    if (auto c = core::check_input_file(opt.printer); !c) return report(c.error());
-    auto p = core::load_printer_profile(opt.printer);
-    if (!p) return report(p.error());
-    printer = *p;
-  }
-  core::FilamentProfile material;
-  if (!opt.material.empty()) {
-    if (auto c = core::check_input_file(opt.material); !c) return report(c.error());
-    auto m = core::load_material_profile(opt.material);
-    if (!m) return report(m.error());
-    if (!std::holds_alternative<core::FilamentProfile>(*m))
-      return report(
-          {core::ErrorCode::Config, opt.material + ": is a casting material, not a filament to print with"});
-    material = std::get<core::FilamentProfile>(*m);
-  }
-  fabrication::SliceParams params;
-  if (!opt.config.empty()) {
-    if (auto c = core::check_input_file(opt.config); !c) return report(c.error());
-    auto p = core::load_config<fabrication::SliceParams>(opt.config);
-    if (!p) return report(p.error());
-    params = *p;
-  }
-  if (auto c = fabrication::check_params(params, printer); !c)
-    return report({c.error().code, (opt.config.empty() ? std::string("slice settings") : opt.config) + ": " +
-                                       c.error().message});
+  auto loaded_printer = printer_profile_file(opt.printer);
+  if (!loaded_printer) return report(loaded_printer.error());
+  const core::PrinterProfile& printer = *loaded_printer;
+  auto loaded_material = filament_profile_file(opt.material);
+  if (!loaded_material) return report(loaded_material.error());
+  const core::FilamentProfile& material = *loaded_material;
+  auto loaded_params = slice_params_file(opt.config, printer);
+  if (!loaded_params) return report(loaded_params.error());
+  const fabrication::SliceParams& params = *loaded_params;
 
   std::string gcode;
   fabrication::SliceStats stats;
@@ -88,23 +64,17 @@ int run_slice(const SliceOptions& opt) {
     stats.filament_cm3 = use.cm3;
     stats.filament_g = use.g;
     stats.filament_cost = use.cost;
+    if (auto w = core::write_file_atomic(opt.output, r->gcode); !w) return report(w.error());
     gcode = std::move(r->gcode);
   } else {
-    std::vector<fabrication::SlicePart> parts;
-    for (const auto& p : opt.parts) {
-      auto read = core::read_mesh(p);
-      if (!read) return report(read.error());
-      parts.push_back({stem(p), std::move(read->mesh)});
-    }
     TerminalProgress progress;
-    auto r = fabrication::slice(parts, printer, material, params, &progress);
+    auto r = slice_files(opt.parts, printer, material, params, opt.output, &progress);
     progress.finish();
     if (!r) return report(r.error());
     gcode = std::move(r->gcode);
     stats = std::move(r->stats);
     placed = std::move(r->parts);
   }
-  if (auto w = core::write_file_atomic(opt.output, gcode); !w) return report(w.error());
 
   if (opt.json) {
     nlohmann::json j{{"output", opt.output},
