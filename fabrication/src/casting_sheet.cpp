@@ -305,14 +305,8 @@ class SheetBuilder {
     std::string life;
     if (m.profile) {
       st.quantities.push_back(qty("silicone_pot_life_min", "Pot life", m.profile->pot_life_min, "min"));
-      silicone["pot_life_min"] = m.profile->pot_life_min;
-      silicone["cure_time_min"] = m.profile->cure_time_min;
-      silicone["profile"] = m.source;
-      silicone["material_profile"] = core::to_json(*m.profile);
       life = fmt::format(" within its pot life of {}", minutes(m.profile->pot_life_min));
     } else {
-      silicone["pot_life_min"] = nullptr;
-      silicone["cure_time_min"] = nullptr;
       st.warnings.push_back(
           "Pot life not known (see the warning at the top): check the silicone's data sheet.");
     }
@@ -323,6 +317,7 @@ class SheetBuilder {
         life));
     if (m.profile && m.profile->degas)
       st.text.push_back("Degas the mixed silicone under vacuum until it stops rising and falls back.");
+    add_times(silicone, m);
     s_.data["silicone"] = silicone;
     s_.steps.push_back(std::move(st));
     return {};
@@ -353,14 +348,7 @@ class SheetBuilder {
             pockets, pockets == 1 ? "" : "s", pockets == 1 ? "it" : "them"));
       st.quantities.push_back(qty(fmt::format("silicone_{}_pour_ml", i), "Pour", piece.cast.volume_ml, "mL"));
       st.quantities.push_back(qty(fmt::format("silicone_{}_tilt_deg", i), "Tilt", pour.tilt_deg, "°"));
-      json p{{"direction", vec_json(pour.direction)},
-             {"tilt_deg", pour.tilt_deg},
-             {"tilt_axis", vec_json(pour.tilt_axis)},
-             {"tilted_up", vec_json(pour.tilted_up())},
-             {"pour_point_mm", vec_json(pour.pour_point_mm)},
-             {"vents", vents},
-             {"air_pockets_without_vent", pockets}};
-      s_.data["pour"]["silicone"].push_back(p);
+      s_.data["pour"]["silicone"].push_back(pour_json(pour, vents, pockets));
       auto pic = picture(pictures_.silicone_pour(i));
       if (!pic) return tl::unexpected(pic.error());
       st.pictures.push_back(*pic);
@@ -370,24 +358,8 @@ class SheetBuilder {
   }
 
   core::Result<void> silicone_cure_step() {
-    Step st;
-    st.id = "silicone_cure";
-    st.title = "Let the silicone cure";
-    const auto& m = d_.silicone_material;
-    if (m.profile) {
-      st.quantities.push_back(qty("silicone_cure_time_min", "Cure time", m.profile->cure_time_min, "min"));
-      st.text.push_back(
-          fmt::format("Leave both containers standing as poured, undisturbed, for {} at room temperature "
-                      "before demolding.",
-                      minutes(m.profile->cure_time_min)));
-    } else {
-      st.text.push_back(
-          "Leave both containers standing as poured, undisturbed, for the cure time of the silicone's data "
-          "sheet.");
-      st.warnings.push_back("Cure time not known (see the warning at the top).");
-    }
-    s_.steps.push_back(std::move(st));
-    return {};
+    return cure_step("silicone", d_.silicone_material, "both containers",
+                     " at room temperature before demolding");
   }
 
   core::Result<void> silicone_demold_steps() {
@@ -458,10 +430,6 @@ class SheetBuilder {
     st.text.push_back(fmt::format("Resin: {}, mixed {}.", m.name, ratio_text(c)));
     if (m.profile) {
       st.quantities.push_back(qty("resin_pot_life_min", "Pot life", m.profile->pot_life_min, "min"));
-      resin["pot_life_min"] = m.profile->pot_life_min;
-      resin["cure_time_min"] = m.profile->cure_time_min;
-      resin["profile"] = m.source;
-      resin["material_profile"] = core::to_json(*m.profile);
       st.text.push_back(fmt::format("Weigh part A, add part B and stir slowly; pour within {}.",
                                     minutes(m.profile->pot_life_min)));
       if (m.profile->degas) st.text.push_back("Degas the mixed resin under vacuum before pouring.");
@@ -471,12 +439,11 @@ class SheetBuilder {
             "temperature (PLA about 55 °C). Pour in thin layers or use a slower resin if that is close.",
             m.profile->peak_exotherm_c));
     } else {
-      resin["pot_life_min"] = nullptr;
-      resin["cure_time_min"] = nullptr;
       st.text.push_back(
           "Weigh part A, add part B and stir slowly; pour within the pot life of its data sheet.");
       st.warnings.push_back("Pot life not known (see the warning at the top).");
     }
+    add_times(resin, m);
     s_.data["resin"] = resin;
     s_.steps.push_back(std::move(st));
     return {};
@@ -505,13 +472,7 @@ class SheetBuilder {
                       pockets, pockets == 1 ? "" : "s"));
     st.quantities.push_back(qty("resin_pour_ml", "Pour", d_.resin.volume_ml, "mL"));
     st.quantities.push_back(qty("resin_tilt_deg", "Tilt", pour.tilt_deg, "°"));
-    s_.data["pour"]["resin"] = {{"direction", vec_json(pour.direction)},
-                                {"tilt_deg", pour.tilt_deg},
-                                {"tilt_axis", vec_json(pour.tilt_axis)},
-                                {"tilted_up", vec_json(pour.tilted_up())},
-                                {"pour_point_mm", vec_json(pour.pour_point_mm)},
-                                {"vents", vents},
-                                {"air_pockets_without_vent", pockets}};
+    s_.data["pour"]["resin"] = pour_json(pour, vents, pockets);
     auto pic = picture(pictures_.resin_pour());
     if (!pic) return tl::unexpected(pic.error());
     st.pictures.push_back(*pic);
@@ -519,22 +480,46 @@ class SheetBuilder {
     return {};
   }
 
-  core::Result<void> resin_cure_step() {
+  core::Result<void> resin_cure_step() { return cure_step("resin", d_.resin_material, "the mold", ""); }
+
+  // "Let the silicone (resin) cure": what stands as poured, for the profile's cure time.
+  core::Result<void> cure_step(const std::string& what, const Material& m, const std::string& standing,
+                               const std::string& tail) {
     Step st;
-    st.id = "resin_cure";
-    st.title = "Let the resin cure";
-    const auto& m = d_.resin_material;
+    st.id = what + "_cure";
+    st.title = "Let the " + what + " cure";
     if (m.profile) {
-      st.quantities.push_back(qty("resin_cure_time_min", "Cure time", m.profile->cure_time_min, "min"));
-      st.text.push_back(fmt::format("Leave the mold standing as poured, undisturbed, for {}.",
-                                    minutes(m.profile->cure_time_min)));
+      st.quantities.push_back(qty(what + "_cure_time_min", "Cure time", m.profile->cure_time_min, "min"));
+      st.text.push_back(fmt::format("Leave {} standing as poured, undisturbed, for {}{}.", standing,
+                                    minutes(m.profile->cure_time_min), tail));
     } else {
       st.text.push_back(
-          "Leave the mold standing as poured, undisturbed, for the cure time of the resin's data sheet.");
+          fmt::format("Leave {} standing as poured, undisturbed, for the cure time of the {}'s data sheet.",
+                      standing, what));
       st.warnings.push_back("Cure time not known (see the warning at the top).");
     }
     s_.steps.push_back(std::move(st));
     return {};
+  }
+
+  // A material's pot life, cure time and profile in the sheet's JSON (null when not known).
+  static void add_times(json& out, const Material& m) {
+    out["pot_life_min"] = m.profile ? json(m.profile->pot_life_min) : json(nullptr);
+    out["cure_time_min"] = m.profile ? json(m.profile->cure_time_min) : json(nullptr);
+    if (m.profile) {
+      out["profile"] = m.source;
+      out["material_profile"] = core::to_json(*m.profile);
+    }
+  }
+
+  static json pour_json(const Pour& pour, int vents, int pockets) {
+    return {{"direction", vec_json(pour.direction)},
+            {"tilt_deg", pour.tilt_deg},
+            {"tilt_axis", vec_json(pour.tilt_axis)},
+            {"tilted_up", vec_json(pour.tilted_up())},
+            {"pour_point_mm", vec_json(pour.pour_point_mm)},
+            {"vents", vents},
+            {"air_pockets_without_vent", pockets}};
   }
 
   core::Result<void> cast_demold_step() {

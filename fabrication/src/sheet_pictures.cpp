@@ -77,6 +77,19 @@ double extent_along(const core::BBox& b, const core::Vec3& d) {
   return std::abs(s.x * d.x) + std::abs(s.y * d.y) + std::abs(s.z * d.z);
 }
 
+// A pair of arrows under the scene, along +lift and −lift, from `from` to `to` (each times
+// `shift`) out of the centre: the halves coming apart (to > from) or closing (to < from).
+std::vector<core::Arrow> lift_arrows(const core::BBox& all, const core::Vec3& up, const core::Vec3& lift,
+                                     double shift, double from, double to, double width_px) {
+  const core::Vec3 c = all.center();
+  const core::Vec3 base = c - up * (0.6 * extent_along(all, up));
+  std::vector<core::Arrow> arrows;
+  for (const double s : {1.0, -1.0})
+    arrows.push_back(
+        {base + lift * (s * from * shift), base + lift * (s * to * shift), kMoveColour, width_px, 0});
+  return arrows;
+}
+
 }  // namespace
 
 PictureMaker::PictureMaker(const SheetData& data, int width) : data_(data), width_(width) {}
@@ -303,13 +316,7 @@ core::Result<Picture> PictureMaker::composite_assembly() {
         translated(m[i]->mesh, lift * (i < 2 ? shift : -shift));
     scene.push_back({&kept, colours[i], {}});
   }
-  const double arrow_w = 5.0 * width_ / 900;
-  const core::Vec3 c = all.center();
-  const double below = 0.6 * extent_along(all, up);
-  std::vector<core::Arrow> arrows{{c + lift * (1.2 * shift) - up * below,
-                                   c + lift * (0.15 * shift) - up * below, kMoveColour, arrow_w, 0},
-                                  {c - lift * (1.2 * shift) - up * below,
-                                   c - lift * (0.15 * shift) - up * below, kMoveColour, arrow_w, 0}};
+  auto arrows = lift_arrows(all, up, lift, shift, 1.2, 0.15, 5.0 * width_ / 900);
   return finish("composite_assembly.png",
                 "The two halves, each a shell holding its silicone piece, close together", std::move(scene),
                 std::move(arrows), {}, up, exploded_view(lift, up));
@@ -404,13 +411,7 @@ core::Result<Picture> PictureMaker::cast_demold() {
     auto& kept = moved_[fmt::format("cast:{}", i)] = translated(loaded[i]->mesh, lift * shift);
     scene.push_back({&kept, items[i].colour, {}});
   }
-  const double arrow_w = 5.0 * width_ / 900;
-  const core::Vec3 c = all.center();
-  const double below = 0.6 * extent_along(all, up);
-  std::vector<core::Arrow> arrows{{c + lift * (0.1 * outer_shift) - up * below,
-                                   c + lift * (0.8 * outer_shift) - up * below, kMoveColour, arrow_w, 0},
-                                  {c - lift * (0.1 * outer_shift) - up * below,
-                                   c - lift * (0.8 * outer_shift) - up * below, kMoveColour, arrow_w, 0}};
+  auto arrows = lift_arrows(all, up, lift, outer_shift, 0.1, 0.8, 5.0 * width_ / 900);
   return finish("cast_demold.png",
                 "Shells off, silicone pieces peeled apart along the parting line, the cast free",
                 std::move(scene), std::move(arrows), {}, up, exploded_view(lift, up));
