@@ -15,6 +15,7 @@
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_invoke.h>
 
+#include <moldcell/core/validate.hpp>
 #include <moldcell/planner/boundary_partition.hpp>
 #include <moldcell/planner/plan.hpp>
 #include <moldcell/planner/pour_analysis.hpp>
@@ -821,29 +822,19 @@ void place_part(MoldPart& part, const core::Vec3& down, const core::PrinterProfi
 
 // Runs of consecutive samples of a segment inside a field (< 0); a run touching an end of the
 // segment does not make a tunnel.
-// The genus of a closed mesh, summed over its shells: shells − χ/2.
+// The genus of a mesh summed over its shells, as the mold checks measure it; −1 when a shell is
+// not a closed, oriented manifold.
 int total_genus(const core::Mesh& m) {
-  std::vector<std::uint32_t> parent(m.vertices.size());
-  std::iota(parent.begin(), parent.end(), 0u);
-  auto find = [&](std::uint32_t a) {
-    while (parent[a] != a) a = parent[a] = parent[parent[a]];
-    return a;
-  };
-  std::vector<std::uint64_t> edges;
-  edges.reserve(3 * m.triangles.size());
-  for (const auto& t : m.triangles)
-    for (int e = 0; e < 3; ++e) {
-      const std::uint32_t a = t[e], b = t[(e + 1) % 3];
-      edges.push_back(std::uint64_t(std::min(a, b)) << 32 | std::max(a, b));
-      const auto ra = find(a), rb = find(b);
-      if (ra != rb) parent[std::max(ra, rb)] = std::min(ra, rb);
-    }
-  std::sort(edges.begin(), edges.end());
-  const auto e = std::unique(edges.begin(), edges.end()) - edges.begin();
-  std::int64_t shells = 0;
-  for (std::uint32_t v = 0; v < parent.size(); ++v) shells += find(v) == v;
-  const std::int64_t chi = std::int64_t(m.vertices.size()) - e + std::int64_t(m.triangles.size());
-  return static_cast<int>(shells - chi / 2);
+  core::ValidateParams vp;
+  vp.check_self_intersections = false;
+  const auto rep = core::validate(m, vp);
+  if (!rep) return -1;
+  int genus = 0;
+  for (const auto& shell : rep->shells) {
+    if (shell.genus < 0) return -1;
+    genus += shell.genus;
+  }
+  return genus;
 }
 
 // How many tunnels the resin channels bore through a silicone piece, per channel: the genus
@@ -1634,10 +1625,12 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // where a channel grazes a piece through a gap between voxels touching at an edge).
     for (int k = 0; k < 2; ++k) {
       auto bored = channel_tunnels(*piece[k], out.channels);
-      const int added = std::max(
-          0, total_genus(out.silicone[k].mesh) - total_genus(mesh_part(*piece[k], params, voxel, nullptr)));
+      // Unknown (−1) when either mesh has a non-manifold shell: then the openings alone count.
+      const int cast = total_genus(out.silicone[k].mesh);
+      const int bare = cast < 0 ? -1 : total_genus(mesh_part(*piece[k], params, voxel, nullptr));
+      const int added = cast < 0 || bare < 0 ? -1 : std::max(0, cast - bare);
       int counted = std::accumulate(bored.begin(), bored.end(), 0);
-      for (std::size_t c = 0; counted != added && c < bored.size(); ++c) {
+      for (std::size_t c = 0; added >= 0 && counted != added && c < bored.size(); ++c) {
         if (out.channels[c].container >= 0) continue;
         const int step = counted < added ? added - counted : -std::min(bored[c], counted - added);
         bored[c] += step;
@@ -1645,6 +1638,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       }
       for (std::size_t c = 0; c < out.channels.size(); ++c) out.channels[c].through[k] = bored[c];
     }
+    timer.lap("tunnels");
 
     // Print placement: shells on the prism cap they hold most of; metamolds on the best of six
     // axis directions.
