@@ -156,6 +156,17 @@ Mask combine(const Mask& shape, F&& f) {
   return out;
 }
 
+// The world position of a mask's first set voxel, if any.
+std::optional<Vec3> first_voxel(const Mask& mask, const Frame& frame) {
+  for (std::size_t w = 0; w < mask.words.size(); ++w)
+    if (mask.words[w]) {
+      const std::size_t row = w / std::size_t(mask.wpr);
+      const int i = int(w % std::size_t(mask.wpr)) * 64 + std::countr_zero(mask.words[w]);
+      return frame.voxel_world(i, int(row % std::size_t(mask.ny)), int(row / std::size_t(mask.ny)));
+    }
+  return std::nullopt;
+}
+
 std::int64_t floor_div64(std::int64_t a) {
   return a >= 0 ? a / 64 : -((-a + 63) / 64);
 }
@@ -356,6 +367,16 @@ Capsule make_capsule(const Channel& c, const std::function<Vec3(const Vec3&)>& m
     cap.funnel_from = std::max(0.0, cap.length - c.funnel_length_mm / scale);
   }
   return cap;
+}
+
+// Whether two capsules share space: some point of `a`'s axis lies within `a`'s radius of `b`.
+bool overlaps(const Capsule& a, const Capsule& b) {
+  const int n = std::max(2, int(std::ceil(2 * a.length)));
+  for (int i = 0; i <= n; ++i) {
+    const double t = a.length * i / n;
+    if (b.excess(a.a + a.dir * t) < a.radius_at(t)) return true;
+  }
+  return false;
 }
 
 // Voxels of the grid within `margin` (grid units) of the capsule.
@@ -936,6 +957,21 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
                                 : 1.0;
       cc.excess_mm3 = double(count(excess)) * vox3;
       cc.missing_mm3 = double(count(missing)) * vox3;
+      // Where the outside gets in: with the piece a wall too, the outside flood reaches the piece's
+      // voxels only through the holes of its container (and the pockets behind them).
+      const Mask reached =
+          combine(sil, [&](std::size_t w) { return sil.words[w] & container_out[i].words[w]; });
+      if (count(reached) > 0) {
+        const Mask walled =
+            combine(sil, [&](std::size_t w) { return container_block[i].words[w] | sil.words[w]; });
+        Mask out_walled(nx, ny, nz);
+        flood(walled, out_walled, corner);
+        const Mask near_out = morph(out_walled, six_neighbourhood(), false);
+        const auto p = first_voxel(
+            combine(sil, [&](std::size_t w) { return reached.words[w] & near_out.words[w]; }), frame);
+        cc.open = p.has_value();
+        if (p) cc.open_point = *p;
+      }
       cc.pass = cc.volume_error_rel <= params.volume_tolerance_rel &&
                 cc.excess_mm3 + cc.missing_mm3 <= params.volume_tolerance_rel * cc.silicone_grid_mm3;
     }
@@ -947,29 +983,30 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
       const Mask leak = combine(outside, [&](std::size_t w) { return outside.words[w] & m[Model].words[w]; });
       lc.leak_voxels = count(leak);
       lc.leak_mm3 = double(lc.leak_voxels) * vox3;
-      if (lc.leak_voxels > 0) {
-        for (std::size_t w = 0; w < leak.words.size(); ++w)
-          if (leak.words[w]) {
-            const std::size_t row = w / std::size_t(leak.wpr);
-            const int i = int(w % std::size_t(leak.wpr)) * 64 + std::countr_zero(leak.words[w]);
-            lc.leak_point = frame.voxel_world(i, int(row % std::size_t(ny)), int(row / std::size_t(ny)));
-            break;
-          }
-      }
+      if (const auto p = first_voxel(leak, frame)) lc.leak_point = *p;
       bool all_connected = true;
       for (std::size_t c = 0; c < channels.size(); ++c) {
         if (!is_resin(channels[c].kind)) continue;
         const Capsule& cap = grid_caps[c];
+        std::vector<char> crossing(channels.size(), 0);
+        for (std::size_t o = 0; o < channels.size(); ++o)
+          crossing[o] = o != c && is_resin(channels[o].kind) &&
+                        (overlaps(cap, grid_caps[o]) || overlaps(grid_caps[o], cap));
         // The capsule two voxels beyond the channel's radius: its own plug's voxels and one more
-        // layer, which lies in the interior region at the start and outside at the end.
-        const Vec3 b = cap.b();
-        const double r = cap.max_radius() + 3;
-        const int i0 = std::max(0, int(std::floor(std::min(cap.a.x, b.x) - r)));
-        const int i1 = std::min(nx - 1, int(std::ceil(std::max(cap.a.x, b.x) + r)));
-        const int j0 = std::max(0, int(std::floor(std::min(cap.a.y, b.y) - r)));
-        const int j1 = std::min(ny - 1, int(std::ceil(std::max(cap.a.y, b.y) + r)));
-        const int k0 = std::max(0, int(std::floor(std::min(cap.a.z, b.z) - r)));
-        const int k1 = std::min(nz - 1, int(std::ceil(std::max(cap.a.z, b.z) + r)));
+        // layer, which lies in the interior region at the start and outside at the end. Another
+        // resin channel blocks it, unless the two cross: then they are one opening, and the way
+        // out may go on through the other (a vent from a trap just below the sprue runs up beside
+        // it, into its funnel).
+        Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
+        for (std::size_t o = 0; o < channels.size(); ++o) {
+          if (o != c && !crossing[o]) continue;
+          const double r = grid_caps[o].max_radius() + 3;
+          lo = core::min(lo, core::min(grid_caps[o].a, grid_caps[o].b()) - Vec3{r, r, r});
+          hi = core::max(hi, core::max(grid_caps[o].a, grid_caps[o].b()) + Vec3{r, r, r});
+        }
+        const int i0 = std::max(0, int(std::floor(lo.x))), i1 = std::min(nx - 1, int(std::ceil(hi.x)));
+        const int j0 = std::max(0, int(std::floor(lo.y))), j1 = std::min(ny - 1, int(std::ceil(hi.y)));
+        const int k0 = std::max(0, int(std::floor(lo.z))), k1 = std::min(nz - 1, int(std::ceil(hi.z)));
         const int lx = i1 - i0 + 1, ly = j1 - j0 + 1, lz = k1 - k0 + 1;
         std::vector<std::uint8_t> state(std::size_t(std::max(0, lx)) * std::max(0, ly) * std::max(0, lz), 0);
         auto lidx = [&](int i, int j, int k) {
@@ -978,19 +1015,24 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
         };
         auto passable = [&](int i, int j, int k) {
           const Vec3 p{double(i), double(j), double(k)};
-          if (cap.excess(p) > 2.0) return false;
+          bool within = cap.excess(p) <= 2.0;
+          for (std::size_t o = 0; !within && o < channels.size(); ++o)
+            within = crossing[o] && grid_caps[o].excess(p) <= 2.0;
+          if (!within) return false;
           if (m[Sil0].get(i, j, k) || m[Sil1].get(i, j, k) || m[Shell0].get(i, j, k) ||
               m[Shell1].get(i, j, k))
             return false;
           for (std::size_t o = 0; o < channels.size(); ++o)
-            if (o != c && is_resin(channels[o].kind) && grid_caps[o].excess(p) <= 1.0) return false;
+            if (o != c && is_resin(channels[o].kind) && !crossing[o] && grid_caps[o].excess(p) <= 1.0)
+              return false;
           return true;
         };
         std::vector<std::array<int, 3>> queue;
         for (int k = k0; k <= k1; ++k)
           for (int j = j0; j <= j1; ++j)
             for (int i = i0; i <= i1; ++i)
-              if (interior.get(i, j, k) && passable(i, j, k)) {
+              if (interior.get(i, j, k) && cap.excess(Vec3{double(i), double(j), double(k)}) <= 2.0 &&
+                  passable(i, j, k)) {
                 state[lidx(i, j, k)] = 1;
                 queue.push_back({i, j, k});
               }
@@ -1421,7 +1463,11 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
                   fmt_mm(c.cavity_mm3, 1) + " mm³ but silicone_" + std::to_string(i + 1) + " is " +
                   fmt_mm(c.silicone_grid_mm3, 1) + " mm³ (" + fmt_mm(100 * c.volume_error_rel, 2) + " %; " +
                   fmt_mm(c.excess_mm3, 1) + " mm³ of cavity outside the piece, " + fmt_mm(c.missing_mm3, 1) +
-                  " mm³ of the piece outside the cavity).");
+                  " mm³ of the piece outside the cavity)" +
+                  (c.open ? ", open to the outside at (" + fmt_mm(c.open_point.x, 2) + ", " +
+                                fmt_mm(c.open_point.y, 2) + ", " + fmt_mm(c.open_point.z, 2) + ") mm"
+                          : std::string()) +
+                  ".");
   }
   if (out.leak.leak_voxels > 0) {
     const auto& p = out.leak.leak_point;
@@ -1501,6 +1547,7 @@ nlohmann::json to_json(const MoldChecks& c) {
                                {"excess_mm3", k.excess_mm3},
                                {"missing_mm3", k.missing_mm3},
                                {"pass", k.pass}});
+    if (k.open) j["containers"].back()["open_point"] = vec_json(k.open_point);
   }
   nlohmann::json ch = nlohmann::json::array();
   for (const auto& x : c.leak.channels)

@@ -433,7 +433,13 @@ TEST_CASE("a shell with a hole fails the container check only", "[planner][check
   CHECK_FALSE(c.pass);
   CHECK_FALSE(c.containers[0].pass);
   CHECK(c.containers[0].cavity_mm3 < 0.5 * c.containers[0].silicone_mm3);
+  // Where the outside gets in: the hole's bottom on silicone_1 (axis x = 8, y = −8, radius 1).
+  REQUIRE(c.containers[0].open);
+  const auto& p = c.containers[0].open_point;
+  CHECK(std::hypot(p.x - 8, p.y + 8) < 2.5);
+  CHECK(p.z < 22);
   CHECK(c.containers[1].pass);
+  CHECK_FALSE(c.containers[1].open);
   CHECK(c.leak.pass);  // the hole ends on silicone_1 in the assembled mold
   CHECK(c.cavity.pass);
 }

@@ -150,6 +150,8 @@ struct ContainerCheck {
   double volume_error_rel = 0;   ///< |cavity − silicone voxels| / silicone voxels
   double excess_mm3 = 0;         ///< cavity voxels more than one voxel outside the piece
   double missing_mm3 = 0;        ///< piece voxels more than one voxel inside it that are not cavity
+  bool open = false;             ///< the outside flood reaches the piece
+  core::Vec3 open_point{};       ///< where it does, a piece voxel next to free space (mm)
   bool pass = false;
 };
 
