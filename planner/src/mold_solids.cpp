@@ -5,6 +5,7 @@
 #include <cmath>
 #include <numbers>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <unordered_map>
 
@@ -1273,6 +1274,11 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     };
     const Vec3d up_v = vdb::to_vdb(up);
     const double funnel_len = std::min(params.funnel_length_mm, wall);
+    // A funnel's top shrinks with its channel (a 20 mm cup on a 2 mm sprue would be wider than the
+    // mold of a 10 mm model and cut through its other channels).
+    auto funnel_top = [&](double d, double nominal_d) {
+      return std::max(d, params.funnel_top_diameter_mm * std::min(1.0, d / nominal_d));
+    };
     auto add_resin = [&](ChannelKind kind, const core::Vec3& at, double d) {
       Channel ch;
       ch.kind = kind;
@@ -1281,7 +1287,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       ch.end = vdb::from_vdb(exit_along(s, up_v));
       ch.diameter_mm = d;
       if (kind == ChannelKind::ResinSprue) {
-        ch.funnel_diameter_mm = std::max(params.funnel_top_diameter_mm, d);
+        ch.funnel_diameter_mm = funnel_top(d, params.sprue_diameter_mm);
         ch.funnel_length_mm = funnel_len;
       }
       out.channels.push_back(ch);
@@ -1317,7 +1323,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       funnel.kind = ChannelKind::SiliconeFunnel;
       funnel.container = k;
       funnel.diameter_mm = std::min(params.silicone_funnel_diameter_mm, std::max(sprue_d, 3.0));
-      funnel.funnel_diameter_mm = std::max(params.funnel_top_diameter_mm, funnel.diameter_mm);
+      funnel.funnel_diameter_mm = funnel_top(funnel.diameter_mm, params.silicone_funnel_diameter_mm);
       const double out_len = prism_box.diagonal();
       auto clear_of_resin = [&](const Vec3d& from) {
         const double r = 0.5 * funnel.funnel_diameter_mm + 1.0;
@@ -1423,8 +1429,12 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // nozzle widths thick, at least 1 mm and two voxels and a half (at 1 mm voxels a lip of one
     // voxel broke up, and the container leaked through it).
     const double lip = std::max({2 * printer.nozzle_diameter_mm, 1.0, 2.5 * voxel});
-    auto wide_hull =
-        vdb::mesh_level_set(hull, xform, static_cast<float>(std::max(lip, 2.0) / voxel + vdb::kHalfBand + 1));
+    // The metamolds' pins reach this far into the shells' holes for the resin channels: 2 mm, and
+    // four voxels (at 1 mm voxels a pin of two left the sprue's hole open where ∂H crosses it
+    // obliquely, and the container leaked through it).
+    const double plug = std::max(2.0, 4 * voxel);
+    auto wide_hull = vdb::mesh_level_set(
+        hull, xform, static_cast<float>(std::max(lip, plug) / voxel + vdb::kHalfBand + 1));
     const vdb::Probe wide_probe(*wide_hull);
 
     // Keys between the shell halves: cones on half 2 standing up into sockets of half 1, where
@@ -1549,7 +1559,6 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     // by up to a hull edge there), shell k does not cover it: metamold k gets a lip over that
     // patch, just outside ∂H in the other shell's space, so that its container stays closed. The
     // lip runs on over the metamold's own face of ∂H by `joint` mm to be one solid with it.
-    const double plug = 2.0;
     auto plug_zone = vdb::sample(
         [&](const Vec3d& x) {
           const double d = wide_probe(x);
@@ -1573,7 +1582,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
           vdb::index_box(hull_box, *xform, static_cast<int>(lip / voxel) + 4), xform,
           [&](const Vec3d& x) { return std::max(2.5, split.lipschitz_near(x)); });
       metamold_grid[k] = unite(*subtract(*subtract(*hull_ls, *silicone_grid[k]), *sil_channels), *cap);
-      // The pins that make the resin channels go on 2 mm into the shell's holes for them, which
+      // The pins that make the resin channels go on `plug` mm into the shell's holes for them, which
       // they plug while the silicone is poured (the metamold and the cured piece come out of
       // the shell along the resin direction, the pins' axis).
       metamold_grid[k] = unite(*metamold_grid[k], *intersect(*resin_grid, *plug_zone));
@@ -1589,33 +1598,54 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     const char* names[3] = {"shell", "metamold", "silicone"};
     std::array<MoldPart, 2>* parts[3] = {&out.shell, &out.metamold, &out.silicone};
     Grid::Ptr* grids[3] = {shell_grid, metamold_grid, silicone_grid};
-    for (int kind = 0; kind < 3; ++kind)
-      for (int k = 0; k < 2; ++k) {
-        MoldPart& part = (*parts[kind])[k];
-        part.name = fmt::format("{}_{}", names[kind], k + 1);
-        part.mesh = mesh_part(*grids[kind][k], params, voxel, &part.crumbs_dropped);
-        if (part.mesh.empty())
-          return core::fail(core::ErrorCode::Internal, fmt::format("{} came out empty", part.name));
-        if (kind == 2) {
-          // Meshing rounds the edges where a piece meets M by up to a voxel: vertices within a
-          // voxel of M go onto M. Not at a slit, whose two walls would fold onto M over each
-          // other (the other piece covers M where the parting surface meets it: above).
-          for (auto& v : part.mesh.vertices) {
-            const Vec3d q = vdb::to_vdb(v);
-            const float d = model_probe(q);
-            if (std::abs(d) < std::min(voxel, 0.999 * band) && !near_slit(q))
-              v = vdb::from_vdb(q - model_probe.normal(q) * d);
-          }
-        }
-        const auto left = vdb::untangle(part.mesh, 6);
-        if (!left) return tl::unexpected(left.error());
-        if (*left > 0)
-          out.warnings.push_back(
-              fmt::format("{} keeps {} self-intersecting face pairs after untangling", part.name, *left));
-        part.volume_mm3 = core::signed_volume(part.mesh);
-        part.bbox = core::bounding_box(part.mesh);
-        part.printed = kind != 2;
+    // The six parts are meshed side by side: much of meshing (welding, the self-intersection
+    // sweep) runs on one thread.
+    // Jobs 6 and 7 mesh the pieces without their channels, for the tunnels' count below (with
+    // the genus of the pieces as cast).
+    std::array<std::optional<core::Error>, 6> failed;
+    std::array<std::string, 6> warned;
+    int bare_genus[2] = {-1, -1}, cast_genus[2] = {-1, -1};
+    tbb::parallel_for(0, 8, [&](int i) {
+      if (i >= 6) {
+        bare_genus[i - 6] = total_genus(mesh_part(*piece[i - 6], params, voxel, nullptr));
+        return;
       }
+      const int kind = i / 2, k = i % 2;
+      MoldPart& part = (*parts[kind])[k];
+      part.name = fmt::format("{}_{}", names[kind], k + 1);
+      part.mesh = mesh_part(*grids[kind][k], params, voxel, &part.crumbs_dropped);
+      if (part.mesh.empty()) {
+        failed[i] = core::Error{core::ErrorCode::Internal, fmt::format("{} came out empty", part.name)};
+        return;
+      }
+      if (kind == 2) {
+        // Meshing rounds the edges where a piece meets M by up to a voxel: vertices within a
+        // voxel of M go onto M. Not at a slit, whose two walls would fold onto M over each
+        // other (the other piece covers M where the parting surface meets it: above).
+        for (auto& v : part.mesh.vertices) {
+          const Vec3d q = vdb::to_vdb(v);
+          const float d = model_probe(q);
+          if (std::abs(d) < std::min(voxel, 0.999 * band) && !near_slit(q))
+            v = vdb::from_vdb(q - model_probe.normal(q) * d);
+        }
+      }
+      const auto left = vdb::untangle(part.mesh, 6);
+      if (!left) {
+        failed[i] = left.error();
+        return;
+      }
+      if (*left > 0)
+        warned[i] =
+            fmt::format("{} keeps {} self-intersecting face pairs after untangling", part.name, *left);
+      part.volume_mm3 = core::signed_volume(part.mesh);
+      part.bbox = core::bounding_box(part.mesh);
+      part.printed = kind != 2;
+      if (kind == 2) cast_genus[k] = total_genus(part.mesh);
+    });
+    for (int i = 0; i < 6; ++i) {
+      if (failed[i]) return tl::unexpected(*failed[i]);
+      if (!warned[i].empty()) out.warnings.push_back(warned[i]);
+    }
     timer.lap("meshing");
 
     // Tunnels of the resin channels through the pieces (each adds one to a piece's genus).
@@ -1626,8 +1656,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     for (int k = 0; k < 2; ++k) {
       auto bored = channel_tunnels(*piece[k], out.channels);
       // Unknown (−1) when either mesh has a non-manifold shell: then the openings alone count.
-      const int cast = total_genus(out.silicone[k].mesh);
-      const int bare = cast < 0 ? -1 : total_genus(mesh_part(*piece[k], params, voxel, nullptr));
+      const int cast = cast_genus[k], bare = bare_genus[k];
       const int added = cast < 0 || bare < 0 ? -1 : std::max(0, cast - bare);
       int counted = std::accumulate(bored.begin(), bored.end(), 0);
       for (std::size_t c = 0; added >= 0 && counted != added && c < bored.size(); ++c) {

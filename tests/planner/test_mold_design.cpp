@@ -69,7 +69,7 @@ std::string failures(const MoldDesign& d) {
   return all;
 }
 
-// Every check of issue 9 item 4 (the 10 mm and 400 mm knots are [!mayfail] until it holds there).
+// Every check of issue 9 item 4.
 void check_all(const Planned& p) {
   INFO("failures: " << failures(p.design));
   CHECK(p.design.checks.pass);
@@ -280,15 +280,12 @@ void check_scaled_knot(double size_mm) {
 
 }  // namespace
 
-// At 1 mm voxels container 1 still leaks (540 mm³ reached from outside): [!mayfail] until it holds.
 TEST_CASE("a 400 mm knot's mold passes every check at the default volume settings",
-          "[planner][mold][slow][!mayfail]") {
+          "[planner][mold][slow]") {
   check_scaled_knot(400);
 }
 
-// A vent that does not reach the outside, 1.1 mm³ of thin shell wall and a genus one short of
-// the channels' count: [!mayfail] until it holds.
 TEST_CASE("a 10 mm knot's mold passes every check at the default volume settings",
-          "[planner][mold][slow][!mayfail]") {
+          "[planner][mold][slow]") {
   check_scaled_knot(10);
 }

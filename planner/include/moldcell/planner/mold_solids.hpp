@@ -105,8 +105,9 @@ struct MoldSolidParams {
   /// Silicone pour channel and air vent diameters, mm. Ranges [2, 50], [1, 20]; defaults 8, 3.
   double silicone_funnel_diameter_mm = 8;
   double silicone_vent_diameter_mm = 3;
-  /// Funnel cones on the outside of pour channels: top diameter and length, mm. Ranges
-  /// [0, 100] each; defaults 20 and 8.
+  /// Funnel cones on the outside of pour channels: top diameter and length, mm (the top shrinks
+  /// in proportion where a small model narrows its channel). Ranges [0, 100] each; defaults 20
+  /// and 8.
   double funnel_top_diameter_mm = 20;
   double funnel_length_mm = 8;
   /// Registration keys between the shell halves (cones on half 1, sockets in half 0): count,
