@@ -8,7 +8,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <limits>
+#include <unordered_map>
 
 #include <CGAL/AABB_traits.h>
 #include <CGAL/AABB_tree.h>
@@ -116,6 +118,86 @@ Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_p
   std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;
   for (std::size_t i = 0; i < candidates.size(); ++i)
     if (hit[i]) pairs.push_back(candidates[i]);
+  return pairs;
+}
+
+Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs_of(
+    const Mesh& mesh, const std::vector<std::uint32_t>& faces) {
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;
+  if (faces.empty()) return pairs;
+  std::vector<Point> pts;
+  pts.reserve(mesh.vertices.size());
+  for (const auto& v : mesh.vertices) pts.emplace_back(v.x, v.y, v.z);
+  auto box_of = [&](std::uint32_t f) {
+    const auto& t = mesh.triangles[f];
+    return pts[t[0]].bbox() + pts[t[1]].bbox() + pts[t[2]].bbox();
+  };
+  auto usable = [&](std::uint32_t f) {
+    const auto& t = mesh.triangles[f];
+    return t[0] != t[1] && t[1] != t[2] && t[0] != t[2] && !CGAL::collinear(pts[t[0]], pts[t[1]], pts[t[2]]);
+  };
+  // The faces' boxes in a hash grid of cells as large as the largest of them.
+  std::vector<char> chosen(mesh.triangles.size(), 0);
+  std::vector<std::uint32_t> set;
+  double cell = 0;
+  for (auto f : faces) {
+    if (f >= mesh.triangles.size())
+      return fail(ErrorCode::InvalidArgument, "self_intersecting_pairs_of: face index out of range");
+    if (chosen[f] || !usable(f)) continue;
+    chosen[f] = 1;
+    set.push_back(f);
+    const auto b = box_of(f);
+    for (int a = 0; a < 3; ++a) cell = std::max(cell, b.max(a) - b.min(a));
+  }
+  if (set.empty()) return pairs;
+  cell = std::max(cell, 1e-9);
+  auto key = [&](long long i, long long j, long long k) {
+    return (static_cast<std::uint64_t>(i & 0x1fffff) << 42) |
+           (static_cast<std::uint64_t>(j & 0x1fffff) << 21) | static_cast<std::uint64_t>(k & 0x1fffff);
+  };
+  auto cell_range = [&](const CGAL::Bbox_3& b, int a) {
+    return std::pair<long long, long long>{static_cast<long long>(std::floor(b.min(a) / cell)),
+                                           static_cast<long long>(std::floor(b.max(a) / cell))};
+  };
+  std::unordered_map<std::uint64_t, std::vector<std::uint32_t>> grid;
+  for (auto f : set) {
+    const auto b = box_of(f);
+    const auto [i0, i1] = cell_range(b, 0);
+    const auto [j0, j1] = cell_range(b, 1);
+    const auto [k0, k1] = cell_range(b, 2);
+    for (long long i = i0; i <= i1; ++i)
+      for (long long j = j0; j <= j1; ++j)
+        for (long long k = k0; k <= k1; ++k) grid[key(i, j, k)].push_back(f);
+  }
+  // Every face against the chosen ones whose boxes meet its box; a pair of two chosen faces
+  // once (from its larger index).
+  std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> found(mesh.triangles.size() / 65536 + 1);
+  tbb::parallel_for(std::size_t{0}, found.size(), [&](std::size_t block) {
+    const std::size_t end = std::min(mesh.triangles.size(), (block + 1) * 65536);
+    std::vector<std::uint32_t> near;
+    for (std::size_t g = block * 65536; g < end; ++g) {
+      const auto gf = static_cast<std::uint32_t>(g);
+      if (!usable(gf)) continue;
+      const auto b = box_of(gf);
+      const auto [i0, i1] = cell_range(b, 0);
+      const auto [j0, j1] = cell_range(b, 1);
+      const auto [k0, k1] = cell_range(b, 2);
+      near.clear();
+      for (long long i = i0; i <= i1; ++i)
+        for (long long j = j0; j <= j1; ++j)
+          for (long long k = k0; k <= k1; ++k) {
+            const auto it = grid.find(key(i, j, k));
+            if (it != grid.end()) near.insert(near.end(), it->second.begin(), it->second.end());
+          }
+      std::sort(near.begin(), near.end());
+      near.erase(std::unique(near.begin(), near.end()), near.end());
+      for (auto f : near) {
+        if (f == gf || (chosen[gf] && f > gf) || !CGAL::do_overlap(b, box_of(f))) continue;
+        if (pair_intersects(mesh, pts, f, gf)) found[block].emplace_back(f, gf);
+      }
+    }
+  });
+  for (const auto& v : found) pairs.insert(pairs.end(), v.begin(), v.end());
   return pairs;
 }
 

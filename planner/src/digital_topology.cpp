@@ -98,23 +98,55 @@ VoxelGrid grow_ball(const VoxelGrid& solid, const std::vector<std::uint16_t>& pr
   for (std::size_t c = 0; c < solid.size(); ++c)
     if (solid.inside[c] && (seed == solid.size() || priority[c] > priority[seed])) seed = c;
   if (seed == solid.size()) return ball;
+  // One byte per voxel (solid, in the ball, queued), and the 27 neighbours' index offsets for
+  // voxels off the grid's faces, which need no bounds checks.
+  enum : std::uint8_t { Solid = 1, Ball = 2, Queued = 4 };
+  std::vector<std::uint8_t> state(solid.size());
+  for (std::size_t c = 0; c < solid.size(); ++c) state[c] = solid.inside[c] ? Solid : 0;
+  const auto nx = static_cast<std::size_t>(solid.n[0]), nxy = nx * solid.n[1];
+  std::array<std::ptrdiff_t, 27> offset{};
+  for (int b = 0; b < 27; ++b)
+    offset[b] = (b % 3 - 1) + (b / 3 % 3 - 1) * static_cast<std::ptrdiff_t>(nx) +
+                (b / 9 - 1) * static_cast<std::ptrdiff_t>(nxy);
+  auto interior = [&](std::size_t c) {
+    const int i = static_cast<int>(c % nx), j = static_cast<int>(c / nx % solid.n[1]),
+              k = static_cast<int>(c / nxy);
+    return i > 0 && j > 0 && k > 0 && i < solid.n[0] - 1 && j < solid.n[1] - 1 && k < solid.n[2] - 1;
+  };
   // A bucket queue over the priorities; `top` never lies below a non-empty bucket.
   std::vector<std::vector<std::size_t>> buckets(static_cast<std::size_t>(priority[seed]) + 1);
   std::vector<std::size_t> head(buckets.size(), 0);
-  std::vector<std::uint8_t> queued(solid.size(), 0);
   std::size_t top = 0;
-  const auto nx = static_cast<std::size_t>(solid.n[0]), nxy = nx * solid.n[1];
-  auto push_neighbours = [&](std::size_t c) {
-    for_each_neighbour(solid, c, [&](std::size_t d) {
-      if (!solid.inside[d] || ball.inside[d] || queued[d]) return;
-      queued[d] = 1;
-      const std::size_t b = std::min<std::size_t>(priority[d], buckets.size() - 1);
-      buckets[b].push_back(d);
-      top = std::max(top, b);
-    });
+  auto offer = [&](std::size_t d) {
+    if ((state[d] & (Solid | Ball | Queued)) != Solid) return;
+    state[d] |= Queued;
+    const std::size_t b = std::min<std::size_t>(priority[d], buckets.size() - 1);
+    buckets[b].push_back(d);
+    top = std::max(top, b);
   };
-  ball.inside[seed] = 1;
-  push_neighbours(seed);
+  auto push_neighbours = [&](std::size_t c) {
+    if (interior(c)) {
+      for (int b = 0; b < 27; ++b)
+        if (b != kCentre) offer(static_cast<std::size_t>(static_cast<std::ptrdiff_t>(c) + offset[b]));
+    } else {
+      for_each_neighbour(solid, c, offer);
+    }
+  };
+  auto ball_bits = [&](std::size_t c) {
+    if (!interior(c))
+      return neighbourhood(ball, static_cast<int>(c % nx), static_cast<int>(c / nx % solid.n[1]),
+                           static_cast<int>(c / nxy));
+    std::uint32_t bits = 0;
+    for (int b = 0; b < 27; ++b)
+      if (state[static_cast<std::size_t>(static_cast<std::ptrdiff_t>(c) + offset[b])] & Ball) bits |= 1u << b;
+    return bits;
+  };
+  auto join = [&](std::size_t c) {
+    state[c] |= Ball;
+    ball.inside[c] = 1;
+    push_neighbours(c);
+  };
+  join(seed);
   while (true) {
     while (head[top] == buckets[top].size() && top > 0) {
       buckets[top].clear();
@@ -123,12 +155,9 @@ VoxelGrid grow_ball(const VoxelGrid& solid, const std::vector<std::uint16_t>& pr
     }
     if (head[top] == buckets[top].size()) break;
     const std::size_t c = buckets[top][head[top]++];
-    queued[c] = 0;
-    const int i = static_cast<int>(c % nx), j = static_cast<int>(c / nx % solid.n[1]),
-              k = static_cast<int>(c / nxy);
-    if (!simple_26_6(neighbourhood(ball, i, j, k))) continue;  // queued again when a neighbour joins
-    ball.inside[c] = 1;
-    push_neighbours(c);
+    state[c] &= static_cast<std::uint8_t>(~Queued);
+    if (!simple_26_6(ball_bits(c))) continue;  // queued again when a neighbour joins
+    join(c);
   }
   return ball;
 }

@@ -264,18 +264,26 @@ core::Mesh to_mesh(const Grid& grid, double adaptivity, double min_volume_mm3, s
 }
 
 core::Result<std::size_t> untangle(core::Mesh& mesh, int rounds) {
-  std::vector<std::vector<std::uint32_t>> ring;
+  std::vector<std::vector<std::uint32_t>> ring, faces_of;
+  // After the first round only the faces round the moved vertices can have changed: their pairs
+  // are all there is (every pair found before had a face among them).
+  std::vector<std::uint32_t> moved_faces;
   for (int round = 0;; ++round) {
-    auto pairs = core::self_intersecting_pairs(mesh);
+    auto pairs = round == 0 ? core::self_intersecting_pairs(mesh)
+                            : core::self_intersecting_pairs_of(mesh, moved_faces);
     if (!pairs) return tl::unexpected(pairs.error());
     if (pairs->empty() || round == rounds) return pairs->size();
     if (ring.empty()) {
       ring.resize(mesh.vertices.size());
-      for (const auto& t : mesh.triangles)
+      faces_of.resize(mesh.vertices.size());
+      for (std::uint32_t f = 0; f < mesh.triangles.size(); ++f) {
+        const auto& t = mesh.triangles[f];
         for (int k = 0; k < 3; ++k) {
           ring[t[k]].push_back(t[(k + 1) % 3]);
           ring[t[k]].push_back(t[(k + 2) % 3]);
+          faces_of[t[k]].push_back(f);
         }
+      }
       for (auto& r : ring) {
         std::sort(r.begin(), r.end());
         r.erase(std::unique(r.begin(), r.end()), r.end());
@@ -306,6 +314,9 @@ core::Result<std::size_t> untangle(core::Mesh& mesh, int rounds) {
       }
       mesh.vertices.swap(moved);
     }
+    moved_faces.clear();
+    for (std::size_t v = 0; v < moving.size(); ++v)
+      if (moving[v]) moved_faces.insert(moved_faces.end(), faces_of[v].begin(), faces_of[v].end());
   }
 }
 

@@ -265,3 +265,30 @@ TEST_CASE("validation reports one progress bar that never goes back", "[validate
   }
   CHECK(last == 1);
 }
+
+TEST_CASE("the pairs of chosen faces are the full sweep's pairs that involve them", "[validate]") {
+  core::Mesh m = test::uv_sphere(10, 48, 24);
+  core::append(m, test::uv_sphere(6, 32, 16, {8, 0, 0}));
+  core::append(m, test::cube(4, {1, 1, 1}));
+  auto all = core::self_intersecting_pairs(m);
+  REQUIRE(all);
+  REQUIRE(all->size() > 20);
+  // Every third face, and faces out of range are refused.
+  std::vector<std::uint32_t> chosen;
+  for (std::uint32_t f = 0; f < m.triangles.size(); f += 3) chosen.push_back(f);
+  auto some = core::self_intersecting_pairs_of(m, chosen);
+  REQUIRE(some);
+  auto key = [](std::pair<std::uint32_t, std::uint32_t> p) {
+    return std::pair{std::min(p.first, p.second), std::max(p.first, p.second)};
+  };
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> expected, got;
+  for (const auto& p : *all)
+    if (p.first % 3 == 0 || p.second % 3 == 0) expected.push_back(key(p));
+  for (const auto& p : *some) got.push_back(key(p));
+  std::sort(expected.begin(), expected.end());
+  std::sort(got.begin(), got.end());
+  CHECK_FALSE(expected.empty());
+  CHECK(got == expected);
+  CHECK(core::self_intersecting_pairs_of(m, {}).value().empty());
+  CHECK_FALSE(core::self_intersecting_pairs_of(m, {static_cast<std::uint32_t>(m.triangles.size())}));
+}

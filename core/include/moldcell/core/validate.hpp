@@ -125,5 +125,10 @@ Result<long long> count_self_intersections(const Mesh& mesh, Progress* progress 
 /// Errors: Internal, Cancelled.
 Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs(
     const Mesh& mesh, Progress* progress = nullptr);
+/// The intersecting pairs that involve at least one of `faces` (each pair once, ordered as
+/// found): after moving a few vertices, the pairs of the faces around them, in one pass over the
+/// mesh instead of a sweep of every face. Errors: InvalidArgument (a face index out of range).
+Result<std::vector<std::pair<std::uint32_t, std::uint32_t>>> self_intersecting_pairs_of(
+    const Mesh& mesh, const std::vector<std::uint32_t>& faces);
 
 }  // namespace moldcell::core
