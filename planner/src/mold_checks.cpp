@@ -40,7 +40,7 @@ void describe(MoldCheckParams& p, core::FieldVisitor& v) {
   v.field("volume_tolerance_rel", p.volume_tolerance_rel, {.min = 1e-4, .max = 0.5});
   v.field("hausdorff_max_voxels", p.hausdorff_max_voxels, {.min = 0.1, .max = 10});
   v.field("thin_silicone_mm", p.thin_silicone_mm, {.min = 0.1, .max = 100});
-  v.field("nozzle_mm", p.nozzle_mm, {.min = 0.05, .max = 5});
+  v.field("nozzle_mm", p.nozzle_mm, {.min = 0, .max = 5});
   v.field("thin_wall_max_mm3", p.thin_wall_max_mm3, {.min = 0, .max = 1e6});
   v.field("undercut_max_mm2", p.undercut_max_mm2, {.min = 0, .max = 1e6});
   v.field("self_intersections", p.self_intersections);
@@ -779,7 +779,9 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
     return fail(ErrorCode::InvalidArgument, "mold checks: the fin thickness must be a positive number of mm");
   if (!(core::norm(in.lift_axis) > 1e-12) || !core::is_finite(in.lift_axis))
     return fail(ErrorCode::InvalidArgument, "mold checks: the lift axis must be a non-zero vector");
-  if (!(params.volume_tolerance_rel > 0) || !(params.nozzle_mm > 0) || !(params.thin_silicone_mm > 0) ||
+  // The printer's nozzle, unless the check parameters name one.
+  const double nozzle = params.nozzle_mm > 0 ? params.nozzle_mm : in.nozzle_mm;
+  if (!(params.volume_tolerance_rel > 0) || !(nozzle > 0) || !(params.thin_silicone_mm > 0) ||
       !(params.hausdorff_max_voxels > 0) || params.max_grid_mvoxels < 1)
     return fail(ErrorCode::InvalidArgument, "mold checks: a parameter is out of range");
 
@@ -869,15 +871,16 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
       vg *= std::cbrt(total / max_voxels) * 1.01;
     }
     out.grid_voxel_mm = vg;
+    out.nozzle_mm = nozzle;
     out.grid_size = frame.n;
     if (vg > vb * 1.0001)
       out.warnings.push_back("the mold needs more than " + std::to_string(params.max_grid_mvoxels) +
                              " million voxels at " + fmt_mm(vb) + " mm: checks b, c, e, f and h ran on " +
                              fmt_mm(vg) + " mm voxels.");
-    if (params.nozzle_mm < 1.5 * vg)
+    if (nozzle < 1.5 * vg)
       out.warnings.push_back("the check grid (" + fmt_mm(vg) + " mm) is too coarse to resolve walls of 2 × " +
-                             fmt_mm(params.nozzle_mm, 2) + " mm (it needs voxels of at most " +
-                             fmt_mm(params.nozzle_mm / 1.5) + " mm): check e is not conclusive.");
+                             fmt_mm(nozzle, 2) + " mm (it needs voxels of at most " + fmt_mm(nozzle / 1.5) +
+                             " mm): check e is not conclusive.");
     const int nx = frame.n[0], ny = frame.n[1], nz = frame.n[2];
     const double vox3 = vg * vg * vg;
 
@@ -1306,7 +1309,7 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
     // ---- e: printed walls -------------------------------------------------------------------
     progress.update("mold checks: printed walls", 0);
     {
-      const double rho = params.nozzle_mm / vg;
+      const double rho = nozzle / vg;
       const auto core_offsets = ball_offsets(rho * rho, true);
       const auto keep_offsets = ball_offsets((rho + 0.5) * (rho + 0.5), false);
       const auto far_offsets = ball_offsets((2 * rho + 1) * (2 * rho + 1), false);
@@ -1491,7 +1494,7 @@ core::Result<MoldChecks> check_mold(const MoldCheckInput& in, const MoldCheckPar
   for (const auto& w : out.walls)
     if (!w.pass)
       f.push_back(w.part + " has " + fmt_mm(w.thin_wall_mm3, 2) + " mm³ of wall thinner than " +
-                  fmt_mm(2 * params.nozzle_mm, 2) + " mm, e.g. at (" + fmt_mm(w.thin_point.x, 2) + ", " +
+                  fmt_mm(2 * nozzle, 2) + " mm, e.g. at (" + fmt_mm(w.thin_point.x, 2) + ", " +
                   fmt_mm(w.thin_point.y, 2) + ", " + fmt_mm(w.thin_point.z, 2) + ") mm.");
   for (const auto& l : out.lift)
     if (!l.pass)
@@ -1521,6 +1524,7 @@ nlohmann::json to_json(const MoldChecks& c) {
   j["warnings"] = c.warnings;
   j["voxel_mm"] = c.voxel_mm;
   j["grid_voxel_mm"] = c.grid_voxel_mm;
+  j["nozzle_mm"] = c.nozzle_mm;
   j["grid_size"] = c.grid_size;
   for (const auto& p : c.parts)
     j["parts"].push_back({{"name", p.name},

@@ -64,6 +64,7 @@ core::Result<MoldDesign> plan_mold(const core::Mesh& model, const CutLayout& lay
   in.lift_axis = d.solids.lift_axis;
   in.voxel_mm = d.solids.voxel_mm;
   in.fin_mm = params.solids.fin_mm;
+  in.nozzle_mm = printer.nozzle_diameter_mm;
   in.fins = &d.solids.fins;
   in.slit_balls = &d.solids.slit_balls;
   MoldCheckParams check_params = params.checks;

@@ -12,6 +12,7 @@
 #include <fmt/format.h>
 #include <openvdb/tools/Composite.h>
 #include <openvdb/tools/LevelSetUtil.h>
+#include <openvdb/tools/Morphology.h>
 #include <openvdb/tools/TopologyToLevelSet.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_invoke.h>
@@ -52,6 +53,8 @@ void describe(MoldSolidParams& p, core::FieldVisitor& v) {
   v.field("adaptivity", p.adaptivity, {.min = 0, .max = 1});
   v.field("parting_overlap_voxels", p.parting_overlap_voxels, {.min = 0, .max = 2});
   v.field("min_crumb_mm3", p.min_crumb_mm3, {.min = 0, .max = 1e6});
+  v.choice("outer_surface", p.outer_surface, {"hull", "height_field"});
+  v.field("outer_offset_mm", p.outer_offset_mm, {.min = 1, .max = 100});
 }
 
 std::string_view to_string(ChannelKind kind) {
@@ -753,6 +756,99 @@ Grid::Ptr handle_cuts(const Grid& piece, double radius_mm, HandleCuts& stats,
   return openvdb::tools::topologyToLevelSet(cuts, static_cast<int>(vdb::kHalfBand), 0, dilation, 0);
 }
 
+// The voxels of `box` (index space of `set`'s transform) that lie between the lowest and the
+// highest voxel of `set` on their line along `frame.c` (lines binned in cells one voxel across).
+openvdb::BoolGrid::Ptr column_fill(const openvdb::BoolGrid& set, const openvdb::CoordBBox& box,
+                                   const Frame& frame) {
+  const auto& xf = set.transform();
+  const double h = set.voxelSize().x();
+  double lo_uv[2] = {1e300, 1e300}, hi_uv[2] = {-1e300, -1e300};
+  for (int corner = 0; corner < 8; ++corner) {
+    const Vec3d q = xf.indexToWorld(openvdb::Coord((corner & 1) ? box.max().x() : box.min().x(),
+                                                   (corner & 2) ? box.max().y() : box.min().y(),
+                                                   (corner & 4) ? box.max().z() : box.min().z()));
+    lo_uv[0] = std::min(lo_uv[0], q.dot(frame.a)), hi_uv[0] = std::max(hi_uv[0], q.dot(frame.a));
+    lo_uv[1] = std::min(lo_uv[1], q.dot(frame.b)), hi_uv[1] = std::max(hi_uv[1], q.dot(frame.b));
+  }
+  const int nu = static_cast<int>((hi_uv[0] - lo_uv[0]) / h) + 2,
+            nv = static_cast<int>((hi_uv[1] - lo_uv[1]) / h) + 2;
+  auto column = [&](const Vec3d& x) {
+    const int i = std::clamp(static_cast<int>(std::floor((x.dot(frame.a) - lo_uv[0]) / h)), 0, nu - 1);
+    const int j = std::clamp(static_cast<int>(std::floor((x.dot(frame.b) - lo_uv[1]) / h)), 0, nv - 1);
+    return static_cast<std::size_t>(j) * nu + i;
+  };
+  std::vector<float> lo(static_cast<std::size_t>(nu) * nv, std::numeric_limits<float>::infinity()),
+      hi(lo.size(), -std::numeric_limits<float>::infinity());
+  for (auto it = set.cbeginValueOn(); it; ++it) {
+    openvdb::CoordBBox voxels;
+    it.getBoundingBox(voxels);
+    for (auto c = voxels.begin(); c; ++c) {
+      const Vec3d x = xf.indexToWorld(*c);
+      const std::size_t col = column(x);
+      const auto t = static_cast<float>(x.dot(frame.c));
+      lo[col] = std::min(lo[col], t);
+      hi[col] = std::max(hi[col], t);
+    }
+  }
+  const openvdb::Coord dim = box.dim();
+  std::vector<std::uint8_t> filled(static_cast<std::size_t>(dim.x()) * dim.y() * dim.z(), 0);
+  tbb::parallel_for(0, dim.z(), [&](int k) {
+    for (int j = 0; j < dim.y(); ++j)
+      for (int i = 0; i < dim.x(); ++i) {
+        const Vec3d x = xf.indexToWorld(box.min() + openvdb::Coord(i, j, k));
+        const std::size_t col = column(x);
+        const double t = x.dot(frame.c);
+        if (t >= lo[col] && t <= hi[col])
+          filled[(static_cast<std::size_t>(k) * dim.y() + j) * dim.x() + i] = 1;
+      }
+  });
+  auto out = openvdb::BoolGrid::create(false);
+  out->setTransform(xf.copy());
+  auto acc = out->getAccessor();
+  for (int k = 0; k < dim.z(); ++k)
+    for (int j = 0; j < dim.y(); ++j)
+      for (int i = 0; i < dim.x(); ++i)
+        if (filled[(static_cast<std::size_t>(k) * dim.y() + j) * dim.x() + i])
+          acc.setValueOn(box.min() + openvdb::Coord(i, j, k), true);
+  return out;
+}
+
+// The paper's second outer surface for the silicone (§5.1): M offset by `offset_mm`, filled along
+// the lift axis `frame.c` so that every line along the axis meets it in one segment (the shell
+// halves lift off it as off a convex hull), and kept within ∂H (the cut layout's domain). Built
+// on voxels of a sixteenth of the offset (no finer than the solids'), with gaps narrower than
+// 5 mm closed (the shell would fill them with walls too thin to print) and filled again after,
+// smoothed, and meshed.
+core::Mesh height_field_outer(const core::Mesh& model, const core::Mesh& hull, const Frame& frame,
+                              double offset_mm, double voxel) {
+  const double vc = std::max(voxel, offset_mm / 16);
+  auto xf = openvdb::math::Transform::createLinearTransform(vc);
+  xf->postTranslate(Vec3d(0.371, 0.293, 0.417) * vc);
+  const auto dist = vdb::mesh_level_set(model, xf, static_cast<float>(offset_mm / vc + 3));
+  openvdb::BoolGrid offset(false);
+  offset.setTransform(xf->copy());
+  {
+    auto acc = offset.getAccessor();
+    for (auto it = dist->cbeginValueOn(); it; ++it)
+      if (it.isVoxelValue() && *it <= offset_mm) acc.setValueOn(it.getCoord(), true);
+  }
+  const int close = static_cast<int>(std::ceil(2.5 / vc));
+  core::BBox box = core::bounding_box(model);
+  const double pad = offset_mm + (close + 2) * vc;
+  box.min = box.min - core::Vec3{pad, pad, pad};
+  box.max = box.max + core::Vec3{pad, pad, pad};
+  const auto index = vdb::index_box(box, *xf, 1);
+  auto filled = column_fill(offset, index, frame);
+  openvdb::tools::dilateActiveValues(filled->tree(), close, openvdb::tools::NN_FACE,
+                                     openvdb::tools::IGNORE_TILES);
+  openvdb::tools::erodeActiveValues(filled->tree(), close, openvdb::tools::NN_FACE,
+                                    openvdb::tools::IGNORE_TILES);
+  filled = column_fill(*filled, index, frame);
+  auto field = openvdb::tools::topologyToLevelSet(*filled, static_cast<int>(vdb::kHalfBand), 0, 0, 2);
+  field = intersect(*field, *vdb::mesh_level_set(hull, xf));
+  return vdb::to_mesh(*field, 0.1, 8 * vc * vc * vc);
+}
+
 core::Mesh mesh_part(const Grid& g, const MoldSolidParams& params, double voxel, std::size_t* crumbs) {
   return vdb::to_mesh(g, params.adaptivity, std::max(params.min_crumb_mm3, 0.5 * voxel * voxel * voxel),
                       crumbs);
@@ -973,14 +1069,22 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
                     vol.hull_faces.size(), vol.hull_side.size(), layout.labels.point_side.size(),
                     vol.points.size()));
   try {
-    const core::Mesh hull = hull_surface_mesh(vol);
-    const core::BBox hull_box = core::bounding_box(hull);
+    const core::Mesh convex_hull = hull_surface_mesh(vol);
+    const core::BBox hull_box = core::bounding_box(convex_hull);
     const core::BBox model_box = core::bounding_box(model);
 
     // The lift axis of the shell halves: the cut layout split ∂H along its silhouette
     // (boundary_partition.hpp).
     out.lift_axis = lift_axis(layout.directions.d1, layout.directions.d2);
     const Frame lift_frame(out.lift_axis);
+    // The silicone's outer surface (called the hull below): ∂H, or the offset of M made a height
+    // field along the lift axis.
+    const core::Mesh hull =
+        params.outer_surface == "height_field"
+            ? height_field_outer(model, convex_hull, lift_frame, params.outer_offset_mm, params.voxel_mm)
+            : convex_hull;
+    if (hull.empty())
+      return core::fail(core::ErrorCode::Internal, "the height-field outer surface came out empty");
 
     // Voxel size: the requested one, coarser when the box around the mold would hold more
     // than max_voxels.
@@ -1313,6 +1417,16 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       }
       return true;
     };
+    auto segment_clear_of_resin = [&](const Vec3d& from, const Vec3d& to, double clear) {
+      const double len = (to - from).length();
+      const int n = std::max(2, static_cast<int>(len / (0.5 * voxel)));
+      for (int i = 0; i <= n; ++i) {
+        const Vec3d x = from + (to - from) * (static_cast<double>(i) / n);
+        for (const auto& ch : out.channels)
+          if (ch.container < 0 && channel_sdf(ch, x) < clear) return false;
+      }
+      return true;
+    };
     for (int k = 0; k < 2; ++k) {
       const Vec3d f = vdb::to_vdb(core::normalized(out.silicone_pour[k].direction));
       // The funnel: the highest hull point of piece k's side whose hull faces up, with the
@@ -1338,12 +1452,12 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       double best = -1e300;
       Vec3d top;
       for (int pass = 0; pass < 3 && best == -1e300; ++pass)
-        for (std::size_t fi = 0; fi < vol.hull_faces.size(); ++fi) {
-          const auto& t = vol.hull_faces[fi];
-          const core::Vec3 cen = (vol.points[t[0]] + vol.points[t[1]] + vol.points[t[2]]) * (1.0 / 3);
+        for (const auto& t : hull.triangles) {
+          const auto& pts = hull.vertices;
+          const core::Vec3 cen = (pts[t[0]] + pts[t[1]] + pts[t[2]]) * (1.0 / 3);
           if ((split(vdb::to_vdb(cen)) >= 0 ? 0 : 1) != k) continue;
-          const Vec3d n = vdb::to_vdb(core::normalized(
-              core::cross(vol.points[t[1]] - vol.points[t[0]], vol.points[t[2]] - vol.points[t[0]])));
+          const Vec3d n =
+              vdb::to_vdb(core::normalized(core::cross(pts[t[1]] - pts[t[0]], pts[t[2]] - pts[t[0]])));
           if (pass != 1 && n.dot(f) < 0.3) continue;
           const double h = vdb::to_vdb(cen).dot(f);
           if (h <= best) continue;
@@ -1369,6 +1483,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
       funnel.funnel_length_mm = funnel_len;
       out.channels.push_back(funnel);
       const double sd = std::min(params.silicone_vent_diameter_mm, vent_d);
+      std::vector<core::Vec3> unvented;
       for (auto& trap : out.silicone_pour[k].traps) {
         const Vec3d s = vdb::to_vdb(trap.position);
         if ((s - top).length() < 0.5 * funnel.diameter_mm + 2) continue;
@@ -1388,7 +1503,11 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
                 break;
               }
             }
-            if (!clear_of_model(s + dir * (0.5 * sd + voxel), e, 0.5 * sd + voxel)) continue;
+            // Clear of M, and of the resin channels by a millimetre (a vent through a metamold's
+            // pin would fill with silicone across the resin channel it makes).
+            if (!clear_of_model(s + dir * (0.5 * sd + voxel), e, 0.5 * sd + voxel) ||
+                !segment_clear_of_resin(s, e, 0.5 * sd + 1.0))
+              continue;
             Channel vent;
             vent.kind = ChannelKind::SiliconeVent;
             vent.container = k;
@@ -1399,12 +1518,19 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
             trap.channel = static_cast<int>(out.channels.size()) - 1;
             placed = true;
           }
-        if (!placed)
-          out.warnings.push_back(
-              fmt::format("silicone piece {}: air trapped at ({:.1f}, {:.1f}, {:.1f}) cannot be vented "
-                          "without crossing the "
-                          "model; tilt the container by {:.0f}° while pouring",
-                          k + 1, trap.position.x, trap.position.y, trap.position.z, pour.tilt_deg));
+        if (!placed) unvented.push_back(trap.position);
+      }
+      // One line per piece: where, the first three of them, and what to do.
+      if (!unvented.empty()) {
+        std::string where;
+        for (std::size_t i = 0; i < std::min<std::size_t>(3, unvented.size()); ++i)
+          where += fmt::format("{}({:.1f}, {:.1f}, {:.1f})", i ? ", " : "", unvented[i].x, unvented[i].y,
+                               unvented[i].z);
+        if (unvented.size() > 3) where += fmt::format(" and {} more", unvented.size() - 3);
+        out.warnings.push_back(fmt::format(
+            "silicone piece {}: {} air trap{} cannot be vented without crossing the model, at {}; tilt the "
+            "container by {:.0f}° while pouring",
+            k + 1, unvented.size(), unvented.size() == 1 ? "" : "s", where, pour.tilt_deg));
       }
     }
     std::vector<Channel> resin_channels, silicone_channels[2];

@@ -560,7 +560,7 @@ TEST_CASE("mold checks do not depend on the frame: a rotated mold with a tilted 
 TEST_CASE("mold check parameters describe themselves and reject bad inputs", "[planner][checks]") {
   const auto j = moldcell::core::to_json(MoldCheckParams{});
   CHECK(j.at("volume_tolerance_rel") == 0.01);
-  CHECK(j.at("nozzle_mm") == 0.4);
+  CHECK(j.at("nozzle_mm") == 0);  // the printer's
   CHECK(j.at("thin_silicone_mm") == 3.0);
   CHECK(j.at("max_grid_mvoxels") == 300);
   // Any closed meshes will do for the argument checks and cancellation.
@@ -574,8 +574,15 @@ TEST_CASE("mold check parameters describe themselves and reject bad inputs", "[p
   moldcell::core::NullProgress progress;
   auto ok = check_mold(t.input(), MoldCheckParams{}, progress);
   REQUIRE(ok.has_value());
-  CHECK_FALSE(ok->pass);  // nothing encloses anything
+  CHECK_FALSE(ok->pass);        // nothing encloses anything
+  CHECK(ok->nozzle_mm == 0.4);  // the input's, as the parameters name none
+  MoldCheckParams wide;
+  wide.nozzle_mm = 0.6;
+  CHECK(check_mold(t.input(), wide, progress).value().nozzle_mm == 0.6);
   MoldCheckInput in = t.input();
+  in.nozzle_mm = 0;
+  CHECK_FALSE(check_mold(in, MoldCheckParams{}, progress).has_value());  // no nozzle at all
+  in = t.input();
   in.voxel_mm = 0;
   auto r = check_mold(in, MoldCheckParams{}, progress);
   REQUIRE_FALSE(r.has_value());

@@ -38,16 +38,23 @@ struct Planned {
   MoldDesign design;
 };
 
+// The mold of a cut layout, on a printer large enough for every part.
+MoldDesign mold_of(const core::Mesh& model, const CutLayout& layout, const PlanParams& params) {
+  core::NullProgress none;
+  core::PrinterProfile big;
+  big.bed_x_mm = big.bed_y_mm = big.max_z_mm = 1000;
+  auto design = plan_mold(model, layout, params, core::CastingMaterialProfile{},
+                          core::CastingMaterialProfile{}, big, none);
+  if (!design) FAIL(design.error().message);
+  return std::move(*design);
+}
+
 Planned plan_both(const core::Mesh& model, const std::string& name, const PlanParams& params) {
   core::NullProgress none;
   auto layout = plan(model, name, params, none);
   REQUIRE(layout.has_value());
-  core::PrinterProfile big;
-  big.bed_x_mm = big.bed_y_mm = big.max_z_mm = 1000;
-  auto design = plan_mold(model, *layout, params, core::CastingMaterialProfile{},
-                          core::CastingMaterialProfile{}, big, none);
-  if (!design) FAIL(design.error().message);
-  return {std::move(*layout), std::move(*design)};
+  auto design = mold_of(model, *layout, params);
+  return {std::move(*layout), std::move(design)};
 }
 
 // Least distance between two segments (sampled along the first, exact to the second).
@@ -116,10 +123,11 @@ void check_design(const Planned& p, const core::Mesh& model) {
   for (const auto& sh : s.shell) CHECK(sh.print_bbox.min.z == Approx(0).margin(1e-6));
   CHECK(std::count_if(s.channels.begin(), s.channels.end(),
                       [](const Channel& c) { return c.kind == ChannelKind::ResinSprue; }) == 1);
-  // A silicone funnel keeps clear of the resin channels (it would cut through the metamold's pin).
+  // Silicone funnels and vents keep clear of the resin channels (they would cut through the
+  // metamold's pin).
   for (const auto& f : s.channels)
     for (const auto& r : s.channels) {
-      if (f.kind != ChannelKind::SiliconeFunnel || r.container >= 0) continue;
+      if (f.container < 0 || r.container >= 0) continue;
       INFO(to_string(f.kind) << " of piece " << f.container + 1 << " and " << to_string(r.kind));
       CHECK(segment_distance(f.start, f.end, r.start, r.end) > 0.5 * (f.diameter_mm + r.diameter_mm));
     }
@@ -220,6 +228,24 @@ TEST_CASE("the trefoil knot's mold passes every check", "[planner][mold][slow]")
   check_all(p);
 }
 
+// The paper's other outer surface (§5.1): the knot offset by 10 mm and filled along the lift axis.
+// The glove follows the knot, so it holds less silicone than on the hull, and the halves still lift
+// off it (the lift check), with every other check passing too.
+TEST_CASE("on a height-field outer surface the trefoil's mold takes less silicone and passes every check",
+          "[planner][mold][slow]") {
+  const auto model = testing::load_model("procedural/trefoil_knot_tube.stl");
+  auto params = mold_params();
+  const auto hull = plan_both(model, "trefoil", params);
+  params.solids.outer_surface = "height_field";
+  const Planned field{hull.layout, mold_of(model, hull.layout, params)};
+  check_design(field, model);
+  check_all(field);
+  auto silicone = [](const MoldDesign& d) { return d.silicone[0].volume_ml + d.silicone[1].volume_ml; };
+  INFO("silicone on the hull " << silicone(hull.design) << " mL, on the height field "
+                               << silicone(field.design));
+  CHECK(silicone(field.design) < 0.95 * silicone(hull.design));
+}
+
 // Valid parts, containers, no leak, the declared genus, and shells that lift off (keys where the
 // split slants across them once locked the two halves together).
 TEST_CASE("the linked tori's mold passes every check", "[planner][mold][slow]") {
@@ -280,12 +306,10 @@ void check_scaled_knot(double size_mm) {
 
 }  // namespace
 
-TEST_CASE("a 400 mm knot's mold passes every check at the default volume settings",
-          "[planner][mold][slow]") {
+TEST_CASE("a 400 mm knot's mold passes every check at the default volume settings", "[planner][mold][slow]") {
   check_scaled_knot(400);
 }
 
-TEST_CASE("a 10 mm knot's mold passes every check at the default volume settings",
-          "[planner][mold][slow]") {
+TEST_CASE("a 10 mm knot's mold passes every check at the default volume settings", "[planner][mold][slow]") {
   check_scaled_knot(10);
 }

@@ -122,6 +122,23 @@ TEST_CASE("configs/planner.json holds exactly the built-in defaults", "[planner]
   CHECK_THAT(rejected.error().message, Catch::Contains("weight_epsilon"));
 }
 
+TEST_CASE("the silicone's outer surface is the hull or a height field, by name", "[planner][config]") {
+  nlohmann::json j = {{"solids", {{"outer_surface", "height_field"}, {"outer_offset_mm", 6}}}};
+  auto params = core::read_config<PlanParams>(j, "c.json");
+  REQUIRE(params.has_value());
+  CHECK(params->solids.outer_surface == "height_field");
+  CHECK(params->solids.outer_offset_mm == 6);
+  j["solids"]["outer_surface"] = "offset";
+  auto rejected = core::read_config<PlanParams>(j, "c.json");
+  REQUIRE_FALSE(rejected.has_value());
+  CHECK_THAT(rejected.error().message, Catch::Contains("outer_surface"));
+  j["solids"]["outer_surface"] = "hull";
+  j["solids"]["outer_offset_mm"] = 0.5;
+  rejected = core::read_config<PlanParams>(j, "c.json");
+  REQUIRE_FALSE(rejected.has_value());
+  CHECK_THAT(rejected.error().message, Catch::Contains("outer_offset_mm"));
+}
+
 // The issue's acceptance list at the default parameters (a few minutes: [slow]).
 TEST_CASE("acceptance models plan with every silicone piece a topological ball",
           "[planner][plan][slow][acceptance]") {

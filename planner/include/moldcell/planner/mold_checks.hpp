@@ -89,9 +89,9 @@ struct MoldCheckParams {
   double hausdorff_max_voxels = 1.0;
   /// Silicone thinner than this is thin (M2, check h), mm. Range [0.1, 100], default 3.
   double thin_silicone_mm = 3.0;
-  /// Nozzle (extrusion) width of the printer; printed walls must be at least twice this
-  /// (check e), mm. Range [0.05, 5], default 0.4.
-  double nozzle_mm = 0.4;
+  /// Nozzle (extrusion) width; printed walls must be at least twice this (check e), mm. 0 takes
+  /// the printer's (MoldCheckInput::nozzle_mm, from the printer profile). Range [0, 5], default 0.
+  double nozzle_mm = 0;
   /// Largest volume of thin wall (`thin_wall_mm3`) a printed part may have and pass, mm³.
   /// Range [0, 1e6], default 1.
   double thin_wall_max_mm3 = 1.0;
@@ -118,6 +118,7 @@ struct MoldCheckInput {
   core::Vec3 lift_axis{0, 0, 1};  ///< shell 0 lifts along +lift_axis, shell 1 along −lift_axis
   double voxel_mm = 0.25;         ///< the builder's voxel size; tolerances are in these voxels
   double fin_mm = 1.2;            ///< metamold fin thickness
+  double nozzle_mm = 0.4;         ///< the printer's nozzle (MoldCheckParams::nozzle_mm overrides it)
   /// The membrane triangles that were thickened into fins (mid-surfaces of the fins).
   const std::vector<std::array<core::Vec3, 3>>* fins = nullptr;
   /// Balls (centre, radius, mm) that widen the fins' slits where they meet the parting surface;
@@ -231,6 +232,7 @@ struct SiliconeThickness {
 struct MoldChecks {
   double voxel_mm = 0;       ///< the builder's voxel (tolerances)
   double grid_voxel_mm = 0;  ///< the check grid's voxel
+  double nozzle_mm = 0;      ///< the nozzle check e held the walls to (twice this)
   std::array<int, 3> grid_size{0, 0, 0};
   std::vector<PartCheck> parts;  ///< silicone_1, silicone_2, shell_1, shell_2, metamold_1, metamold_2
   std::array<ContainerCheck, 2> containers;

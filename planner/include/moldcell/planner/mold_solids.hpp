@@ -133,6 +133,16 @@ struct MoldSolidParams {
   /// Closed shells of a part under this volume are dropped (voxel crumbs), mm³. Range [0, 1e6],
   /// default 0.5.
   double min_crumb_mm3 = 0.5;
+  /// The silicone's outer surface (paper §5.1): "hull", the inflated convex hull ∂H of the cut
+  /// layout (its margin is volume.mold_margin_mm), or "height_field", M offset by
+  /// outer_offset_mm and filled along the shells' lift axis so that each line along it meets the
+  /// surface in one segment (the halves lift off it), within ∂H: a thinner glove, more flexible
+  /// and lighter on silicone. The paper fills along its resin direction, which is its lift axis;
+  /// here the resin direction is chosen from the pieces the surface bounds. Default "hull".
+  std::string outer_surface = "hull";
+  /// The height field's offset from M, the least silicone thickness, mm. Range [1, 100],
+  /// default 10.
+  double outer_offset_mm = 10;
 };
 void describe(MoldSolidParams& p, core::FieldVisitor& v);
 
