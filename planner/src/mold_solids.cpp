@@ -1576,6 +1576,26 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
         double room, angle;
       };
       std::vector<Candidate> candidates;
+      // The socket round a key (in half 1, above the split) keeps two nozzle widths of shell from
+      // the silicone and from the outside: where the outer surface curves in over the split (a
+      // height field's), a socket reaching it opens container 1 through the split face.
+      const double socket_r = 0.5 * params.key_diameter_mm + params.key_clearance_mm;
+      const double socket_h = params.key_height_mm + params.key_clearance_mm;
+      const double keep = 2 * printer.nozzle_diameter_mm;
+      // The socket has no floor (see key_sdf): below the base it runs on down to the split where
+      // the split slants across it.
+      const double below = 2 * wall + socket_h;
+      auto socket_clear = [&](const Vec3d& base) {
+        const int rings = std::max(2, static_cast<int>(std::ceil((below + socket_h) / voxel)));
+        for (int i = 0; i <= rings; ++i)
+          for (int j = 0; j < 12; ++j) {
+            const double a = j * std::numbers::pi / 6;
+            const Vec3d x = base + lift_frame.c * (-below + (below + socket_h) * i / rings) +
+                            (lift_frame.a * std::cos(a) + lift_frame.b * std::sin(a)) * socket_r;
+            if (split(x) > 0 && (wide_probe(x) < keep || prism(x) > -keep)) return false;
+          }
+        return true;
+      };
       const auto rim = split.rim();
       const std::size_t stride = std::max<std::size_t>(1, rim.size() / 720);
       for (std::size_t i = 0; i < rim.size(); i += stride) {
@@ -1592,7 +1612,9 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
           if (!material && first >= 0) break;
         }
         if (first < 0) continue;
-        candidates.push_back({p0 + d * (0.5 * (first + last)), last - first, std::atan2(dir.y, dir.x)});
+        const Vec3d centre = p0 + d * (0.5 * (first + last));
+        if (!socket_clear(centre)) continue;
+        candidates.push_back({centre, last - first, std::atan2(dir.y, dir.x)});
       }
       std::sort(candidates.begin(), candidates.end(),
                 [](const auto& a, const auto& b) { return a.room > b.room; });
