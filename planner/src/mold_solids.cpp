@@ -1612,9 +1612,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
           if (!material && first >= 0) break;
         }
         if (first < 0) continue;
-        const Vec3d centre = p0 + d * (0.5 * (first + last));
-        if (!socket_clear(centre)) continue;
-        candidates.push_back({centre, last - first, std::atan2(dir.y, dir.x)});
+        candidates.push_back({p0 + d * (0.5 * (first + last)), last - first, std::atan2(dir.y, dir.x)});
       }
       std::sort(candidates.begin(), candidates.end(),
                 [](const auto& a, const auto& b) { return a.room > b.room; });
@@ -1629,7 +1627,7 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
           const double gap = std::abs(std::remainder(cand.angle - a, 2 * std::numbers::pi));
           if (gap < spread) apart = false;
         }
-        if (!apart) continue;
+        if (!apart || !socket_clear(cand.centre)) continue;
         keys.push_back({cand.centre});
         chosen_angles.push_back(cand.angle);
       }
