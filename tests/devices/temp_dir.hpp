@@ -1,8 +1,10 @@
 #pragma once
-// A scratch directory under /tmp, removed with everything in it when the test ends.
+// A scratch directory under /tmp, removed with everything in it when the test ends, and the
+// whole of a file as a string.
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <string>
 
 #include <stdlib.h>
@@ -15,7 +17,10 @@ struct TempDir {
     std::string tmpl = std::string("/tmp/") + prefix + "-XXXXXX";
     path = mkdtemp(tmpl.data());
   }
-  ~TempDir() { std::filesystem::remove_all(path); }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path, ec);
+  }
   TempDir(const TempDir&) = delete;
   TempDir& operator=(const TempDir&) = delete;
   std::filesystem::path write(const std::string& name, const std::string& text) const {
@@ -23,5 +28,11 @@ struct TempDir {
     return path / name;
   }
 };
+
+// The bytes of a file (empty when it cannot be read).
+inline std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
 
 }  // namespace moldcell::test

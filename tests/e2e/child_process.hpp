@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <map>
 #include <string>
 #include <thread>
 #include <vector>
@@ -57,5 +58,42 @@ inline std::string slurp(const std::filesystem::path& p) {
   std::ifstream in(p);
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
+
+// The simulated printers of a workcell file, each `moldcell workcell sim FILE NAME --record
+// DIR/NAME.jsonl` logging to DIR/NAME.log, run apart from the controller so that they outlive a
+// killed one; killed if the test ends before stop().
+struct WorkcellSims {
+  std::map<std::string, pid_t> pids;
+
+  // Starts them and waits for each pty (DIR/NAME.tty); false if one did not come up.
+  bool start(const std::filesystem::path& file, const std::filesystem::path& dir,
+             const std::vector<std::string>& names) {
+    for (const auto& n : names)
+      pids[n] = spawn({"workcell", "sim", file.string(), n, "--record", (dir / (n + ".jsonl")).string()},
+                      dir / (n + ".log"));
+    for (const auto& n : names) {
+      for (int i = 0; i < 500 && !std::filesystem::exists(dir / (n + ".tty")); ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      if (!std::filesystem::exists(dir / (n + ".tty"))) return false;
+    }
+    return true;
+  }
+  // SIGTERM to each (they write their records then); true if every one exited 0.
+  bool stop() {
+    bool clean = true;
+    for (auto& [n, pid] : pids) {
+      kill(pid, SIGTERM);
+      if (wait_exit(pid, 30) != 0) clean = false;
+    }
+    pids.clear();
+    return clean;
+  }
+  ~WorkcellSims() {
+    for (auto& [n, pid] : pids) {
+      kill(pid, SIGKILL);
+      waitpid(pid, nullptr, 0);
+    }
+  }
+};
 
 }  // namespace moldcell::e2e

@@ -74,7 +74,7 @@ fs::path model(const char* name) {
 struct SimCell {
   fs::path dir, file;
   std::vector<std::string> names;
-  std::map<std::string, pid_t> sims;
+  e2e::WorkcellSims sims;
 
   SimCell(const fs::path& d, const std::vector<std::pair<std::string, std::string>>& printers)
       : dir(d), file(d / "cell.json") {
@@ -100,29 +100,8 @@ struct SimCell {
     }
     std::ofstream(file) << cell.dump(2);
   }
-  void start_sims() {
-    for (const auto& n : names)
-      sims[n] = spawn({"workcell", "sim", file.string(), n, "--record", (dir / (n + ".jsonl")).string()},
-                      dir / (n + ".log"));
-    for (const auto& n : names) {
-      for (int i = 0; i < 500 && !fs::exists(dir / (n + ".tty")); ++i)
-        std::this_thread::sleep_for(std::chrono::milliseconds(20));
-      REQUIRE(fs::exists(dir / (n + ".tty")));
-    }
-  }
-  void stop_sims() {
-    for (auto& [n, pid] : sims) {
-      kill(pid, SIGTERM);
-      CHECK(wait_exit(pid, 30) == 0);
-    }
-    sims.clear();
-  }
-  ~SimCell() {
-    for (auto& [n, pid] : sims) {
-      kill(pid, SIGKILL);
-      waitpid(pid, nullptr, 0);
-    }
-  }
+  void start_sims() { REQUIRE(sims.start(file, dir, names)); }
+  void stop_sims() { CHECK(sims.stop()); }
 };
 
 // The record's commands without the host's own (M110, M105, ...).

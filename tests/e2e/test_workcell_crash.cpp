@@ -86,7 +86,7 @@ struct Cell {
   std::filesystem::path dir, file, journal;
   std::vector<std::string> names;
   devices::GcodeCommands program;
-  std::map<std::string, pid_t> sims;
+  e2e::WorkcellSims sims;
 
   Cell(const std::filesystem::path& d, std::vector<std::string> printer_names, bool reset_on_open, int moves,
        double time_scale = 500, bool autoreport = true, double temperature_interval_s = 2)
@@ -117,16 +117,7 @@ struct Cell {
     std::ofstream(file) << cell.dump(2);
   }
 
-  void start_sims() {
-    for (const auto& n : names)
-      sims[n] = spawn({"workcell", "sim", file.string(), n, "--record", (dir / (n + ".jsonl")).string()},
-                      dir / (n + ".log"));
-    for (const auto& n : names) {
-      for (int i = 0; i < 500 && !std::filesystem::exists(dir / (n + ".tty")); ++i)
-        std::this_thread::sleep_for(std::chrono::milliseconds(20));
-      REQUIRE(std::filesystem::exists(dir / (n + ".tty")));
-    }
-  }
+  void start_sims() { REQUIRE(sims.start(file, dir, names)); }
 
   // Starts a controller and returns once every job is past a quarter.
   pid_t run_until_mid_job() {
@@ -172,19 +163,7 @@ struct Cell {
     return out;
   }
 
-  void stop_sims() {
-    for (auto& [n, pid] : sims) {
-      kill(pid, SIGTERM);
-      CHECK(wait_exit(pid, 30) == 0);
-    }
-    sims.clear();
-  }
-  ~Cell() {
-    for (auto& [n, pid] : sims) {
-      kill(pid, SIGKILL);
-      waitpid(pid, nullptr, 0);
-    }
-  }
+  void stop_sims() { CHECK(sims.stop()); }
 };
 
 TEST_CASE(

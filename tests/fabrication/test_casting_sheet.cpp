@@ -31,31 +31,16 @@
 #include <moldcell/core/profiles.hpp>
 #include <moldcell/fabrication/casting_sheet.hpp>
 
+#include "../devices/temp_dir.hpp"
+
 using namespace moldcell;
 namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
 
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() / ("moldcell_sheet_test_" + std::to_string(getpid()) + "_" +
-                                        std::to_string(reinterpret_cast<std::uintptr_t>(this)));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using test::slurp;
+using test::TempDir;
 
 int run(const std::string& cmd) {
   const int status = std::system(cmd.c_str());

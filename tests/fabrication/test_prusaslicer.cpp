@@ -13,9 +13,13 @@
 
 #include <moldcell/fabrication/prusaslicer.hpp>
 
+#include "../devices/temp_dir.hpp"
+
 using namespace moldcell;
 
 namespace {
+
+using test::TempDir;
 
 // key → value of every `key = value` line.
 std::map<std::string, std::string> parse_ini(const std::string& text) {
@@ -35,18 +39,6 @@ std::size_t count(const std::string& text, const std::string& what) {
   for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + what.size())) ++n;
   return n;
 }
-
-struct TempDir {
-  std::filesystem::path path;
-  TempDir() {
-    std::string tmpl = (std::filesystem::temp_directory_path() / "moldcell-test-ps-XXXXXX").string();
-    path = ::mkdtemp(tmpl.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path, ec);
-  }
-};
 
 // A binary STL of an axis-aligned cube [0, s]³, outward normals, 12 triangles.
 void write_cube_stl(const std::filesystem::path& path, float s) {

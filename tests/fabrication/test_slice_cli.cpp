@@ -19,34 +19,19 @@
 #include "gcode_check.hpp"
 #include "test_meshes.hpp"
 
+#include "../devices/temp_dir.hpp"
+
 using namespace moldcell;
 namespace fs = std::filesystem;
 
 namespace {
 
+using test::slurp;
+using test::TempDir;
+
 struct Run {
   int exit_code = -1;
   std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() / ("moldcell_slice_cli_" + std::to_string(getpid()) + "_" +
-                                        std::to_string(reinterpret_cast<std::uintptr_t>(this)));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
 };
 
 Run run_cli(const TempDir& dir, const std::string& args, const std::string& env = "") {
