@@ -1114,31 +1114,27 @@ core::Result<MoldSolids> build_mold_solids(const core::Mesh& model, const CutLay
     timer.lap("level sets");
     if (progress.cancelled()) return core::fail(core::ErrorCode::Cancelled, "planning cancelled");
 
-    // The shell split and the relabelled hull points.
+    // The shell split.
     const SplitSurface split(hull, lift_frame, std::max(voxel, hull_box.diagonal() / 1500),
                              2 * wall + params.key_diameter_mm, 9 * voxel);
-    // ∂H's area where the silicone's side (the escape side of its points) is not the shell half
-    // that holds it: covered by metamold lips (below).
-    double relabelled = 0, hull_area = 0;
-    const auto& point_side = layout.labels.point_side;
-    for (std::size_t f = 0; f < vol.hull_faces.size(); ++f) {
-      const auto& t = vol.hull_faces[f];
-      const core::Vec3 c = (vol.points[t[0]] + vol.points[t[1]] + vol.points[t[2]]) * (1.0 / 3);
-      const double a = 0.5 * core::norm(core::cross(vol.points[t[1]] - vol.points[t[0]],
-                                                    vol.points[t[2]] - vol.points[t[0]]));
-      const int ones = (point_side[t[0]] == 1) + (point_side[t[1]] == 1) + (point_side[t[2]] == 1);
-      hull_area += a;
-      if ((ones >= 2) != (split(vdb::to_vdb(c)) >= 0)) relabelled += a;
-    }
-    out.hull_relabelled_fraction = hull_area > 0 ? relabelled / hull_area : 0;
-
     // The partition field g (> 0 on side 1), as the level set of side 1.
     core::BBox field_box = hull_box;
     field_box.min = field_box.min - core::Vec3{wall, wall, wall} * 2.0;
     field_box.max = field_box.max + core::Vec3{wall, wall, wall} * 2.0;
     const double side_cells = std::clamp(
         std::pow(hull_box.diagonal() / std::max(layout.target_edge_mm, 1e-3) * 2, 3.0), 1e5, 1.2e7);
-    const Dense sides = side_field(vol, point_side, field_box, side_cells);
+    const Dense sides = side_field(vol, layout.labels.point_side, field_box, side_cells);
+    // The outer surface's area where the silicone's side is not the shell half that holds it:
+    // covered by metamold lips (below).
+    double relabelled = 0, hull_area = 0;
+    for (const auto& t : hull.triangles) {
+      const auto& p = hull.vertices;
+      const core::Vec3 c = (p[t[0]] + p[t[1]] + p[t[2]]) * (1.0 / 3);
+      const double a = 0.5 * core::norm(core::cross(p[t[1]] - p[t[0]], p[t[2]] - p[t[0]]));
+      hull_area += a;
+      if ((sides.sample(vdb::to_vdb(c)) > 0) != (split(vdb::to_vdb(c)) >= 0)) relabelled += a;
+    }
+    out.hull_relabelled_fraction = hull_area > 0 ? relabelled / hull_area : 0;
     const Noise noise(params.noise_seed);
     const double amplitude = params.noise_amplitude_mm, wavelength = params.noise_wavelength_mm;
     auto side_of = [&](const Vec3d& x) -> double {

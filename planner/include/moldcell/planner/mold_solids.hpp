@@ -200,8 +200,9 @@ struct MoldSolids {
   double resin_score_plus_z_mm2 = 0;  ///< score of +Z on M, for comparison
   double silicone_angle_deg = 0;      ///< between the two silicone pour directions
   double voxel_mm = 0;                ///< used (≥ MoldSolidParams::voxel_mm)
-  /// Fraction of ∂H's area whose side the shell split changed (the cut layout's ∂H1/∂H2 is not
-  /// exactly the silhouette of the lift axis when d1 ≠ −d2).
+  /// Fraction of the silicone's outer surface (∂H, or the height field) whose side in the cut
+  /// layout's partition is not that of the shell half holding it (on ∂H the layout's ∂H1/∂H2 is
+  /// not exactly the silhouette of the lift axis when d1 ≠ −d2); metamold lips cover it.
   double hull_relabelled_fraction = 0;
   /// The additional membranes as thickened into the fins (model frame); every fin cuts whichever
   /// piece it lies in, so both metamolds carry all of them.
